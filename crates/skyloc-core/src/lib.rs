@@ -25,6 +25,7 @@ pub mod camera;
 pub mod crs;
 pub mod elevation;
 pub mod error;
+pub mod flight;
 pub mod fsutil;
 pub mod geodesy;
 pub mod info;
