@@ -4,7 +4,8 @@
 //!
 //! The layout and every field are documented in `docs/FLIGHT_FORMAT.md`. In
 //! short, a folder holds `flight.json` ([`Flight`]) and the files it names,
-//! by paths relative to the folder:
+//! by paths relative to the folder (absolute paths are allowed too, for
+//! imported surveys that point at their original files):
 //!
 //! ```text
 //! flight.json
@@ -31,7 +32,7 @@ use crate::pose::{Pose, Quat};
 use crate::{Error, Location, Result};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet};
-use std::path::{Component, Path, PathBuf};
+use std::path::{Path, PathBuf};
 
 /// The value of [`Flight::format`].
 pub const FLIGHT_FORMAT: &str = "skyloc-flight";
@@ -240,20 +241,15 @@ impl FlightFrame {
     }
 }
 
-fn check_relative(folder: &Path, what: &str, rel: &str) -> Result<()> {
-    let p = Path::new(rel);
-    let ok = !rel.is_empty()
-        && p.components()
-            .all(|c| matches!(c, Component::Normal(_) | Component::CurDir));
-    if ok {
-        Ok(())
-    } else {
-        Err(Error::parse(
+fn check_path(folder: &Path, what: &str, rel: &str) -> Result<()> {
+    if rel.trim().is_empty() {
+        return Err(Error::parse(
             folder.join(FLIGHT_FILE),
             Location::File,
-            format!("{what} path {rel:?} must be relative and stay inside the folder"),
-        ))
+            format!("{what} has an empty path"),
+        ));
     }
+    Ok(())
 }
 
 impl Flight {
@@ -289,8 +285,8 @@ impl Flight {
     }
 
     /// Checks format and version, unique frame names, camera references,
-    /// camera intrinsics, unit quaternions, finite values and that every
-    /// path is relative and inside the folder. Errors name `flight.json`
+    /// camera intrinsics, unit quaternions, finite values and non-empty
+    /// paths. Errors name `flight.json`
     /// and the offending frame.
     pub fn validate(&self, folder: &Path) -> Result<()> {
         let path = folder.join(FLIGHT_FILE);
@@ -325,7 +321,7 @@ impl Flight {
             .chain(&self.map.labels)
             .chain(&self.map.cloud);
         for rel in map_files {
-            check_relative(folder, "map", rel)?;
+            check_path(folder, "map", rel)?;
         }
         let mut names = BTreeSet::new();
         for frame in &self.frames {
@@ -363,7 +359,7 @@ impl Flight {
                 .chain(&frame.labels)
                 .chain(frame.variants.values());
             for rel in files {
-                check_relative(folder, &format!("frame {fname:?}"), rel)?;
+                check_path(folder, &format!("frame {fname:?}"), rel)?;
             }
         }
         Ok(())
@@ -377,7 +373,9 @@ impl Flight {
             .intrinsics()
     }
 
-    /// Absolute path of a file named relative to `folder`.
+    /// The path of a file named in the manifest: relative paths are
+    /// relative to `folder` (what skyloc writes), absolute ones are kept
+    /// (what importers write to point at the original survey files).
     pub fn resolve(folder: &Path, rel: &str) -> PathBuf {
         folder.join(rel)
     }
@@ -454,7 +452,7 @@ mod tests {
         assert!(f.validate(dir.path()).is_err());
 
         let mut f = sample();
-        f.frames[0].image = "../escape.png".into();
+        f.frames[0].image = " ".into();
         assert!(f.validate(dir.path()).is_err());
 
         let mut f = sample();
