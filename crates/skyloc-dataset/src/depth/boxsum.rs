@@ -1,0 +1,268 @@
+//! Window sums over row-major `width x height` grids with zero borders.
+//!
+//! - [`box_sum`]: the `(2h+1)^2` box sum in `O(W*H)` whatever `h`, by
+//!   separable prefix sums (rows, then columns) in `f64`, parallel over
+//!   rows with results independent of the thread count.
+//! - [`box_sum_ordered`]: the same sum by explicit shifted additions, in
+//!   the order of the numpy reference (`dx` ascending along rows, then `dy`
+//!   ascending along columns), bit-identical to it; `O(W*H*h)`.
+//! - [`correlate_ordered`]: a general `(2h+1)^2` weighted window sum in the
+//!   reference order (`dy` outer, `dx` inner, ascending), bit-identical to
+//!   the numpy reference's shifted multiply-adds.
+
+use rayon::prelude::*;
+
+/// Rows per parallel task (fixed, so results never depend on threads).
+const ROWS_PER_TASK: usize = 16;
+
+/// Box sum of half-width `h` (window `(2h+1) x (2h+1)`), zero outside.
+/// `data.len()` must be `width * height`.
+pub(crate) fn box_sum(data: &[f64], width: usize, height: usize, h: usize) -> Vec<f64> {
+    debug_assert_eq!(data.len(), width * height);
+    if width == 0 || height == 0 {
+        return Vec::new();
+    }
+    // Horizontal pass: per-row prefix sums, window = P[c+h+1] - P[c-h].
+    let mut horiz = vec![0.0; data.len()];
+    horiz
+        .par_chunks_mut(width)
+        .zip(data.par_chunks(width))
+        .for_each_init(
+            || vec![0.0; width + 1],
+            |prefix, (out, row)| {
+                let mut acc = 0.0;
+                prefix[0] = 0.0;
+                for (i, &v) in row.iter().enumerate() {
+                    acc += v;
+                    prefix[i + 1] = acc;
+                }
+                for (c, o) in out.iter_mut().enumerate() {
+                    let hi = (c + h + 1).min(width);
+                    let lo = c.saturating_sub(h);
+                    *o = prefix[hi] - prefix[lo];
+                }
+            },
+        );
+    // Vertical pass: column prefix sums, row by row (vectorised over
+    // columns), then window differences in parallel over rows.
+    let mut prefix = vec![0.0; (height + 1) * width];
+    for r in 0..height {
+        let (done, rest) = prefix.split_at_mut((r + 1) * width);
+        let prev = &done[r * width..];
+        let cur = &mut rest[..width];
+        let src = &horiz[r * width..(r + 1) * width];
+        for ((c, p), s) in cur.iter_mut().zip(prev).zip(src) {
+            *c = p + s;
+        }
+    }
+    let mut out = vec![0.0; data.len()];
+    out.par_chunks_mut(width * ROWS_PER_TASK)
+        .enumerate()
+        .for_each(|(task, block)| {
+            for (j, row) in block.chunks_mut(width).enumerate() {
+                let r = task * ROWS_PER_TASK + j;
+                let hi = (r + h + 1).min(height);
+                let lo = r.saturating_sub(h);
+                let top = &prefix[lo * width..(lo + 1) * width];
+                let bottom = &prefix[hi * width..(hi + 1) * width];
+                for ((o, b), t) in row.iter_mut().zip(bottom).zip(top) {
+                    *o = b - t;
+                }
+            }
+        });
+    out
+}
+
+/// Integer box count (exact) of the same window, for validity masks.
+pub(crate) fn box_count(data: &[u32], width: usize, height: usize, h: usize) -> Vec<u32> {
+    if width == 0 || height == 0 {
+        return Vec::new();
+    }
+    let mut horiz = vec![0u32; data.len()];
+    for (out, row) in horiz.chunks_mut(width).zip(data.chunks(width)) {
+        let mut prefix = vec![0u32; width + 1];
+        for (i, &v) in row.iter().enumerate() {
+            prefix[i + 1] = prefix[i] + v;
+        }
+        for (c, o) in out.iter_mut().enumerate() {
+            *o = prefix[(c + h + 1).min(width)] - prefix[c.saturating_sub(h)];
+        }
+    }
+    let mut prefix = vec![0u32; (height + 1) * width];
+    for r in 0..height {
+        for c in 0..width {
+            prefix[(r + 1) * width + c] = prefix[r * width + c] + horiz[r * width + c];
+        }
+    }
+    let mut out = vec![0u32; data.len()];
+    for r in 0..height {
+        let hi = (r + h + 1).min(height);
+        let lo = r.saturating_sub(h);
+        for c in 0..width {
+            out[r * width + c] = prefix[hi * width + c] - prefix[lo * width + c];
+        }
+    }
+    out
+}
+
+/// Box sum by shifted additions in the numpy reference's order.
+pub(crate) fn box_sum_ordered(data: &[f64], width: usize, height: usize, h: usize) -> Vec<f64> {
+    if width == 0 || height == 0 {
+        return Vec::new();
+    }
+    let mut tmp = vec![0.0; data.len()];
+    tmp.par_chunks_mut(width)
+        .zip(data.par_chunks(width))
+        .for_each(|(out, row)| {
+            for (c, o) in out.iter_mut().enumerate() {
+                let mut acc = 0.0;
+                for cc in c.saturating_sub(h)..(c + h + 1).min(width) {
+                    acc += row[cc];
+                }
+                *o = acc;
+            }
+        });
+    let mut out = vec![0.0; data.len()];
+    out.par_chunks_mut(width).enumerate().for_each(|(r, row)| {
+        let lo = r.saturating_sub(h);
+        let hi = (r + h + 1).min(height);
+        for (c, o) in row.iter_mut().enumerate() {
+            let mut acc = 0.0;
+            for rr in lo..hi {
+                acc += tmp[rr * width + c];
+            }
+            *o = acc;
+        }
+    });
+    out
+}
+
+/// Weighted window sum `out[r][c] = sum_{dy,dx} data[r+dy][c+dx] *
+/// kernel[dy+h][dx+h]` (zero outside), `dy` outer and `dx` inner, both
+/// ascending, one accumulator: the numpy reference's order. Zero samples
+/// are skipped (adding `0 * w` does not change the sum).
+pub(crate) fn correlate_ordered(
+    data: &[f64],
+    width: usize,
+    height: usize,
+    kernel: &[f64],
+    h: usize,
+) -> Vec<f64> {
+    let k = 2 * h + 1;
+    debug_assert_eq!(kernel.len(), k * k);
+    if width == 0 || height == 0 {
+        return Vec::new();
+    }
+    let mut out = vec![0.0; data.len()];
+    out.par_chunks_mut(width).enumerate().for_each(|(r, row)| {
+        for (c, o) in row.iter_mut().enumerate() {
+            let mut acc = 0.0;
+            for ky in 0..k {
+                let rr = (r + ky) as isize - h as isize;
+                if rr < 0 || rr >= height as isize {
+                    continue;
+                }
+                let src = &data[rr as usize * width..(rr as usize + 1) * width];
+                let krow = &kernel[ky * k..(ky + 1) * k];
+                for (kx, &w) in krow.iter().enumerate() {
+                    let cc = (c + kx) as isize - h as isize;
+                    if cc < 0 || cc >= width as isize {
+                        continue;
+                    }
+                    let v = src[cc as usize];
+                    if v != 0.0 {
+                        acc += v * w;
+                    }
+                }
+            }
+            *o = acc;
+        }
+    });
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn naive(data: &[f64], w: usize, hgt: usize, h: usize) -> Vec<f64> {
+        let h = h as isize;
+        let mut out = vec![0.0; data.len()];
+        for r in 0..hgt as isize {
+            for c in 0..w as isize {
+                let mut s = 0.0;
+                for dy in -h..=h {
+                    for dx in -h..=h {
+                        let (rr, cc) = (r + dy, c + dx);
+                        if rr >= 0 && rr < hgt as isize && cc >= 0 && cc < w as isize {
+                            s += data[(rr * w as isize + cc) as usize];
+                        }
+                    }
+                }
+                out[(r * w as isize + c) as usize] = s;
+            }
+        }
+        out
+    }
+
+    fn sparse(w: usize, h: usize) -> Vec<f64> {
+        let mut state = 12345u64;
+        (0..w * h)
+            .map(|_| {
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                let u = (state >> 11) as f64 / (1u64 << 53) as f64;
+                if u < 0.3 { u * 1.0e6 + 1234.5 } else { 0.0 }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn prefix_box_equals_naive_box() {
+        for (w, hgt) in [(37, 23), (5, 40), (1, 1), (64, 3)] {
+            let d = sparse(w, hgt);
+            for h in [0, 1, 2, 5, 20, 50] {
+                let a = box_sum(&d, w, hgt, h);
+                let b = naive(&d, w, hgt, h);
+                let o = box_sum_ordered(&d, w, hgt, h);
+                for ((x, y), z) in a.iter().zip(&b).zip(&o) {
+                    let tol = 1e-9 * y.abs().max(1.0);
+                    assert!((x - y).abs() <= tol, "{w}x{hgt} h={h}: {x} vs {y}");
+                    assert!((z - y).abs() <= tol);
+                }
+                let ones: Vec<u32> = d.iter().map(|&v| u32::from(v != 0.0)).collect();
+                let cnt = box_count(&ones, w, hgt, h);
+                let ones_f: Vec<f64> = ones.iter().map(|&v| f64::from(v)).collect();
+                let cn = naive(&ones_f, w, hgt, h);
+                for (a, b) in cnt.iter().zip(&cn) {
+                    assert_eq!(f64::from(*a), *b);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn ordered_correlation_matches_naive() {
+        let (w, hgt, h) = (19, 11, 2);
+        let d = sparse(w, hgt);
+        let k: Vec<f64> = (0..25).map(|i| f64::from(i) + 0.5).collect();
+        let out = correlate_ordered(&d, w, hgt, &k, h);
+        for r in 0..hgt as isize {
+            for c in 0..w as isize {
+                let mut s = 0.0;
+                for dy in -2..=2isize {
+                    for dx in -2..=2isize {
+                        let (rr, cc) = (r + dy, c + dx);
+                        if rr >= 0 && rr < hgt as isize && cc >= 0 && cc < w as isize {
+                            s += d[(rr * w as isize + cc) as usize]
+                                * k[((dy + 2) * 5 + dx + 2) as usize];
+                        }
+                    }
+                }
+                let o = out[(r * w as isize + c) as usize];
+                assert!((o - s).abs() <= 1e-9 * s.abs().max(1.0));
+            }
+        }
+    }
+}
