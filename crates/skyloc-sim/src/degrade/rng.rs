@@ -1,0 +1,113 @@
+//! A tiny deterministic RNG (SplitMix64) shared by the degradations and the
+//! trajectory generators, plus exact/approximate samplers.
+//!
+//! SplitMix64 (Steele, Lea, Flood 2014): state += 0x9E3779B97F4A7C15, output
+//! = the mix of the state. Streams for rows/frames are derived with
+//! [`stream_seed`], so results do not depend on thread scheduling.
+
+/// Golden-ratio increment of SplitMix64.
+const GOLDEN: u64 = 0x9E37_79B9_7F4A_7C15;
+/// 2^-53, the spacing of the uniform doubles produced.
+const INV_2_53: f64 = 1.0 / (1u64 << 53) as f64;
+/// Poisson means below this are sampled exactly (inversion by sequential
+/// search); at or above it the normal approximation `round(N(λ, λ))`,
+/// clamped at 0, is used.
+pub(crate) const POISSON_EXACT_BELOW: f64 = 20.0;
+
+/// The SplitMix64 output mix.
+fn mix(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The seed of stream `index` of purpose `tag` under the user seed `seed`.
+pub(crate) fn stream_seed(seed: u64, tag: u64, index: u64) -> u64 {
+    mix(mix(seed ^ mix(tag.wrapping_add(GOLDEN))).wrapping_add(index.wrapping_mul(GOLDEN)))
+}
+
+/// SplitMix64 generator.
+#[derive(Debug, Clone)]
+pub(crate) struct SplitMix64 {
+    state: u64,
+    spare_normal: Option<f64>,
+}
+
+impl SplitMix64 {
+    /// A generator from a seed.
+    pub(crate) fn new(seed: u64) -> Self {
+        Self {
+            state: seed,
+            spare_normal: None,
+        }
+    }
+
+    /// A generator for stream `index` of purpose `tag`.
+    pub(crate) fn stream(seed: u64, tag: u64, index: u64) -> Self {
+        Self::new(stream_seed(seed, tag, index))
+    }
+
+    /// Next 64 random bits.
+    pub(crate) fn next_u64(&mut self) -> u64 {
+        self.state = self.state.wrapping_add(GOLDEN);
+        mix(self.state)
+    }
+
+    /// Uniform in `[0, 1)` with 53 random bits.
+    pub(crate) fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 * INV_2_53
+    }
+
+    /// Uniform integer in `[0, n)` (`n > 0`), by Lemire's multiply-shift
+    /// with rejection (unbiased).
+    pub(crate) fn below(&mut self, n: u64) -> u64 {
+        if n <= 1 {
+            return 0;
+        }
+        let threshold = n.wrapping_neg() % n;
+        loop {
+            let m = u128::from(self.next_u64()) * u128::from(n);
+            if (m as u64) >= threshold {
+                return (m >> 64) as u64;
+            }
+        }
+    }
+
+    /// Standard normal, Box-Muller (both values of a pair are used).
+    pub(crate) fn normal(&mut self) -> f64 {
+        if let Some(z) = self.spare_normal.take() {
+            return z;
+        }
+        // u1 in (0, 1] so that ln(u1) is finite.
+        let u1 = 1.0 - self.uniform();
+        let u2 = self.uniform();
+        let r = (-2.0 * u1.ln()).sqrt();
+        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
+        self.spare_normal = Some(r * s);
+        r * c
+    }
+
+    /// Poisson sample of mean `lambda >= 0`: exact inversion below
+    /// [`POISSON_EXACT_BELOW`], `max(0, round(λ + sqrt(λ) z))` above.
+    pub(crate) fn poisson(&mut self, lambda: f64) -> f64 {
+        if !(lambda > 0.0) {
+            return 0.0;
+        }
+        if lambda < POISSON_EXACT_BELOW {
+            let u = self.uniform();
+            let mut p = (-lambda).exp();
+            let mut f = p;
+            let mut k = 0.0f64;
+            // The tail beyond 10 λ + 40 has probability far below 2^-53.
+            let cap = 10.0 * lambda + 40.0;
+            while u >= f && k < cap {
+                k += 1.0;
+                p *= lambda / k;
+                f += p;
+            }
+            k
+        } else {
+            (lambda + lambda.sqrt() * self.normal()).round().max(0.0)
+        }
+    }
+}
