@@ -41,7 +41,7 @@ const CROP_CHUNK: usize = 16_384;
 const VOXEL_SEARCH_STEPS: usize = 16;
 
 /// The frame of the cropped points.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub enum CropFrame {
     /// `p - C`: offsets from the camera centre `C`, in world axes (the
     /// reference's output).
@@ -52,7 +52,7 @@ pub enum CropFrame {
 }
 
 /// Parameters of [`frustum_crop`].
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CropParams {
     /// Largest distance from the camera centre kept (cloud units).
     pub max_range: f64,
@@ -183,7 +183,7 @@ fn gather(cloud: &PointCloud, indices: &[usize]) -> PointCloud {
 }
 
 /// How [`sample`] chooses points.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub enum SampleMethod {
     /// Farthest-point sampling: start at a seeded index, then repeatedly add
     /// the point farthest from the chosen set (ties: lowest index).
@@ -197,7 +197,7 @@ pub enum SampleMethod {
 }
 
 /// Parameters of [`sample`].
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SampleParams {
     /// Number of output points.
     pub n: usize,

@@ -53,7 +53,7 @@ const DEPTH_PNG_SPAN: f64 = 65534.0;
 const FLAT_SCALE_M: f64 = 1e-3;
 
 /// The neighbourhood average of [`splat`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum SplatKernel {
     /// `value = box(s*v) / box(s)` over `(2 half + 1)^2` cells; `O(W*H)`
     /// independent of `half`.
@@ -79,7 +79,7 @@ impl SplatKernel {
 }
 
 /// The grid of [`splat`] in the cloud's frame.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum SplatExtent {
     /// The xy bounds of the finite points (the reference's choice).
     FitCloud,
@@ -101,7 +101,7 @@ pub enum SplatExtent {
 }
 
 /// What the depth map holds.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub enum SplatValue {
     /// `z` (metres; for camera-offset clouds, relative to the camera).
     #[default]
@@ -122,7 +122,7 @@ impl SplatValue {
 }
 
 /// Parameters of [`splat`].
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SplatParams {
     /// Grid columns.
     pub width: usize,

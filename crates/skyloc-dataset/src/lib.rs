@@ -7,8 +7,9 @@
 //!
 //! Stages: [`tiles`] (multi-zoom map tiles: GTA-UAV, UAV-VisLoc and Web
 //! Mercator schemes), [`footprint`] (GTA-UAV formula and exact camera
-//! rays), [`pairing`] (convex-polygon IoU, positives > 0.39, semi-positives
-//! > 0.14), [`cloud`] (frustum crop and deterministic sampling), [`depth`]
+//! rays), [`pairing`] (convex-polygon IoU, positives above 0.39,
+//! semi-positives above 0.14), [`cloud`] (frustum crop and deterministic
+//! sampling), [`depth`]
 //! (top-down splats), [`splits`], the pair-file JSON in [`gta`], input
 //! converters in [`inputs`] and the resumable, sharded pipeline in
 //! [`build`].

@@ -47,7 +47,7 @@ pub enum Candidates {
 }
 
 /// Parameters of [`pair_frame`].
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PairParams {
     /// Positive when `IoU > positive_iou`.
     pub positive_iou: f64,

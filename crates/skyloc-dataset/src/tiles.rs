@@ -123,7 +123,7 @@ impl LocTransform {
 }
 
 /// Parameters of [`cut_tiles`].
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TileParams {
     /// Tile side in pixels (256 in the reference).
     pub tile_px: u32,

@@ -5,9 +5,20 @@
 //! Maps are written tile by tile, so a scene of any size is exported in
 //! bounded memory (one tile of colour, elevation and labels at a time).
 
+use crate::caption::{ViewStats, caption};
+use crate::degrade::{Degradation, LowLightParams};
+use crate::lidar::{LidarParams, lidar_scan};
+use crate::render::{CloudParams, RenderParams, render, visible_cloud};
 use crate::scene::{LandCover, Scene, SceneWindow};
+use crate::trajectory::{PriorNoise, Trajectory, prior_poses};
 use crate::{Error, Result};
+use image::ImageEncoder as _;
+use skyloc_core::camera::Intrinsics;
+use skyloc_core::flight::{Flight, FlightCamera, FlightFrame, FlightMap, PoseRecord};
+use skyloc_core::pointcloud;
+use skyloc_core::pose::Pose;
 use skyloc_core::raster::{Raster, geotiff};
+use std::collections::BTreeMap;
 use std::path::Path;
 
 /// Default side of one exported map tile, pixels.
@@ -220,4 +231,293 @@ mod tests {
             );
         }
     }
+}
+
+// ---------------------------------------------------------------------------
+// Flight folders
+// ---------------------------------------------------------------------------
+
+/// Sub-folders of a flight folder.
+const IMAGES_DIR: &str = "images";
+const DEPTH_DIR: &str = "depth";
+const CLOUDS_DIR: &str = "clouds";
+const FRAME_LABELS_DIR: &str = "labels";
+const LIDAR_DIR: &str = "lidar";
+const VARIANTS_DIR: &str = "variants";
+/// The camera name used in simulated flights.
+pub const SIM_CAMERA: &str = "sim";
+
+/// What to write for each frame of a simulated flight.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FlightParams {
+    /// The camera.
+    pub camera: Intrinsics,
+    /// Rendering.
+    pub render: RenderParams,
+    /// Write the depth image.
+    pub depth: bool,
+    /// Write the per-pixel labels (scenes with labels only).
+    pub labels: bool,
+    /// Write the visible-surface cloud with these parameters.
+    pub cloud: Option<CloudParams>,
+    /// Write a LiDAR scan from the camera position with these parameters.
+    pub lidar: Option<LidarParams>,
+    /// Degraded variants by name, each a chain applied to the clean image.
+    pub variants: BTreeMap<String, Vec<Degradation>>,
+    /// Write a template caption per frame.
+    pub captions: bool,
+    /// Noisy prior poses.
+    pub prior: Option<PriorNoise>,
+    /// Export the scene's map into `map/`.
+    pub map: Option<MapExportParams>,
+    /// Seed of every random stage (noise, degradations).
+    pub seed: u64,
+}
+
+impl FlightParams {
+    /// The defaults of `skyloc sim flight`: 512 x 384, 60 deg horizontal
+    /// field of view, depth, labels, a strided visible cloud, a night
+    /// variant, captions, default prior noise, the map at native GSD.
+    pub fn standard() -> Result<Self> {
+        let mut variants = BTreeMap::new();
+        variants.insert(
+            "night".to_owned(),
+            vec![Degradation::LowLight(LowLightParams::night())],
+        );
+        Ok(Self {
+            camera: Intrinsics::from_fov(DEFAULT_WIDTH, DEFAULT_HEIGHT, DEFAULT_HFOV_DEG)?,
+            render: RenderParams::default(),
+            depth: true,
+            labels: true,
+            cloud: Some(CloudParams {
+                stride: DEFAULT_CLOUD_STRIDE,
+                ..CloudParams::default()
+            }),
+            lidar: None,
+            variants,
+            captions: true,
+            prior: Some(PriorNoise::default()),
+            map: Some(MapExportParams::default()),
+            seed: 0,
+        })
+    }
+}
+
+/// Default image width of simulated frames, pixels.
+pub const DEFAULT_WIDTH: u32 = 512;
+/// Default image height, pixels.
+pub const DEFAULT_HEIGHT: u32 = 384;
+/// Default horizontal field of view, degrees.
+pub const DEFAULT_HFOV_DEG: f64 = 60.0;
+/// Default pixel stride of the visible cloud.
+pub const DEFAULT_CLOUD_STRIDE: usize = 4;
+
+/// What [`write_flight`] did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FlightSummary {
+    /// The manifest written to `flight.json`.
+    pub flight: Flight,
+    /// Frames skipped and why (`(frame, reason)`), in trajectory order.
+    pub skipped: Vec<(String, String)>,
+}
+
+/// Progress callback: `(frames done, frames total)`.
+pub type ProgressFn<'a> = &'a (dyn Fn(usize, usize) + Sync);
+
+fn png_bytes(img: &Raster<u8>, path: &Path) -> Result<Vec<u8>> {
+    let color = match img.bands {
+        1 => image::ExtendedColorType::L8,
+        3 => image::ExtendedColorType::Rgb8,
+        4 => image::ExtendedColorType::Rgba8,
+        b => {
+            return Err(Error::Image {
+                path: path.to_path_buf(),
+                message: format!("cannot write a {b}-band image as PNG"),
+            });
+        }
+    };
+    let mut out = Vec::new();
+    let w = u32::try_from(img.width).map_err(|_| Error::params("image too wide"))?;
+    let h = u32::try_from(img.height).map_err(|_| Error::params("image too tall"))?;
+    image::codecs::png::PngEncoder::new(&mut out)
+        .write_image(&img.data, w, h, color)
+        .map_err(|e| Error::Image {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+    Ok(out)
+}
+
+fn write_png(folder: &Path, rel: &str, img: &Raster<u8>) -> Result<()> {
+    let path = folder.join(rel);
+    let bytes = png_bytes(img, &path)?;
+    skyloc_core::fsutil::write_bytes_atomic(&path, &bytes)?;
+    Ok(())
+}
+
+fn mkdir(folder: &Path, rel: &str) -> Result<()> {
+    let d = folder.join(rel);
+    std::fs::create_dir_all(&d).map_err(|e| skyloc_core::Error::io(&d, e))?;
+    Ok(())
+}
+
+/// Renders every frame of `trajectory` over `scene` and writes a flight
+/// folder (`docs/FLIGHT_FORMAT.md`): images, depth, labels, clouds,
+/// variants, captions, priors, the map and `flight.json` (written last, so
+/// a folder with a `flight.json` is complete). Frames the renderer rejects
+/// (camera below ground, outside the map, too little map in view) are
+/// skipped and listed, never written as black images; an error if no frame
+/// is left. `generator` is recorded in `flight.json` (scene and trajectory
+/// parameters).
+pub fn write_flight(
+    scene: &dyn Scene,
+    trajectory: &Trajectory,
+    params: &FlightParams,
+    folder: &Path,
+    generator: serde_json::Value,
+    progress: ProgressFn<'_>,
+) -> Result<FlightSummary> {
+    let info = scene.info().clone();
+    let frames = &trajectory.frames;
+    if frames.is_empty() {
+        return Err(Error::params("the trajectory has no frames"));
+    }
+    mkdir(folder, IMAGES_DIR)?;
+    let k = params.camera;
+    let mut flight = Flight::new(info.name.clone(), info.crs.clone());
+    flight
+        .cameras
+        .insert(SIM_CAMERA.to_owned(), FlightCamera::from_intrinsics(&k));
+    if let Some(map) = &params.map {
+        let files = export_map(scene, folder, map)?;
+        flight.map = FlightMap {
+            ortho: files.ortho,
+            dsm: files.dsm,
+            labels: files.labels,
+            cloud: None,
+            label_names: if info.has_labels {
+                LandCover::ALL.iter().map(|c| c.name().to_owned()).collect()
+            } else {
+                Vec::new()
+            },
+        };
+    }
+    let priors = params
+        .prior
+        .as_ref()
+        .map(|noise| prior_poses(frames, noise))
+        .transpose()?;
+    let mut skipped: Vec<(String, String)> = trajectory.skipped.clone();
+    for (i, tf) in frames.iter().enumerate() {
+        progress(i, frames.len());
+        let seed = params.seed.wrapping_add(i as u64);
+        let out = match render(scene, &tf.pose, &k, &params.render) {
+            Ok(out) => out,
+            Err(Error::Frame { reason, .. }) => {
+                skipped.push((tf.name.clone(), reason));
+                continue;
+            }
+            Err(e) => return Err(e),
+        };
+        let name = &tf.name;
+        let image = format!("{IMAGES_DIR}/{name}.png");
+        write_png(folder, &image, &out.rgb)?;
+        let mut frame = FlightFrame {
+            name: name.clone(),
+            image,
+            camera: SIM_CAMERA.to_owned(),
+            timestamp: tf.timestamp,
+            pose: PoseRecord::from_pose(&tf.pose),
+            prior: priors
+                .as_ref()
+                .and_then(|p| p.get(i))
+                .map(PoseRecord::from_pose),
+            height_above_ground: Some(tf.altitude_agl),
+            depth: None,
+            cloud: None,
+            labels: None,
+            variants: BTreeMap::new(),
+            caption: None,
+            sequence: None,
+        };
+        if params.depth {
+            mkdir(folder, DEPTH_DIR)?;
+            let rel = format!("{DEPTH_DIR}/{name}.tif");
+            let options = geotiff::WriteOptions::default();
+            geotiff::write_f32(&folder.join(&rel), &out.depth, &options)?;
+            frame.depth = Some(rel);
+        }
+        if params.labels && info.has_labels {
+            mkdir(folder, FRAME_LABELS_DIR)?;
+            let rel = format!("{FRAME_LABELS_DIR}/{name}.png");
+            write_png(folder, &rel, &out.labels)?;
+            frame.labels = Some(rel);
+        }
+        if let Some(cp) = &params.cloud {
+            mkdir(folder, CLOUDS_DIR)?;
+            let cp = CloudParams { seed, ..*cp };
+            let cloud = visible_cloud(&out, &tf.pose, &k, &cp);
+            let rel = format!("{CLOUDS_DIR}/{name}.ply");
+            pointcloud::write(&folder.join(&rel), &cloud, &pointcloud::WriteOptions::default())?;
+            frame.cloud = Some(rel);
+        }
+        if let Some(lp) = &params.lidar {
+            mkdir(folder, LIDAR_DIR)?;
+            let lp = LidarParams { seed, ..lp.clone() };
+            let cloud = lidar_scan(scene, &tf.pose, &lp)?;
+            let rel = format!("{LIDAR_DIR}/{name}.ply");
+            pointcloud::write(&folder.join(&rel), &cloud, &pointcloud::WriteOptions::default())?;
+            frame
+                .variants
+                .insert("lidar".to_owned(), rel);
+        }
+        for (kind, chain) in &params.variants {
+            let dir = format!("{VARIANTS_DIR}/{kind}");
+            mkdir(folder, &dir)?;
+            let img = Degradation::apply_all(chain, &out.rgb, Some(&out.depth), seed)?;
+            let rel = format!("{dir}/{name}.png");
+            write_png(folder, &rel, &img)?;
+            frame.variants.insert(kind.clone(), rel);
+        }
+        if params.captions {
+            let stats = ViewStats::from_labels(
+                &out.labels,
+                tf.altitude_agl,
+                off_nadir_deg(&tf.pose),
+                heading_deg(&tf.pose),
+            )?;
+            frame.caption = Some(caption(&stats));
+        }
+        flight.frames.push(frame);
+    }
+    progress(frames.len(), frames.len());
+    if flight.frames.is_empty() {
+        return Err(Error::Scene(format!(
+            "every one of the {} frames was skipped; first reason: {}",
+            frames.len(),
+            skipped.first().map_or("none", |s| s.1.as_str())
+        )));
+    }
+    flight.generator = serde_json::json!({
+        "software": concat!("skyloc-sim ", env!("CARGO_PKG_VERSION")),
+        "seed": params.seed,
+        "parameters": generator,
+        "skipped": skipped.iter().map(|(f, r)| serde_json::json!({"frame": f, "reason": r})).collect::<Vec<_>>(),
+    });
+    flight.write(folder)?;
+    Ok(FlightSummary { flight, skipped })
+}
+
+/// Angle between the optical axis and straight down, degrees.
+pub fn off_nadir_deg(pose: &Pose) -> f64 {
+    let d = pose.viewing_direction();
+    (-d[2]).clamp(-1.0, 1.0).acos().to_degrees()
+}
+
+/// Compass heading of the image's "up" direction (camera -y) projected on
+/// the ground, degrees clockwise from north.
+pub fn heading_deg(pose: &Pose) -> f64 {
+    let up = pose.rotation.inverse().rotate([0.0, -1.0, 0.0]);
+    let h = up[0].atan2(up[1]).to_degrees();
+    if h < 0.0 { h + 360.0 } else { h }
 }

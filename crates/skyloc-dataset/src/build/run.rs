@@ -1,0 +1,1029 @@
+//! The work and finish phases (see the parent module).
+
+use super::manifest::{
+    Counts, InputHash, MANIFEST_FILE, MANIFEST_FORMAT, MANIFEST_SCHEMA, MANIFEST_VERSION, Manifest,
+    WARNINGS_FILE,
+};
+use super::{STATE_DIR, Shard, hash_file, hash_json};
+use crate::error::Warning;
+use crate::{Error, Result};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use skyloc_core::flight::{Flight, FlightFrame};
+use skyloc_core::fsutil::{read_text, write_bytes_atomic};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Where per-frame records live inside [`STATE_DIR`].
+const FRAMES_SUBDIR: &str = "frames";
+/// Where per-shard tile indices live inside [`STATE_DIR`].
+const TILES_SUBDIR: &str = "tiles";
+/// Output sub-folders (relative to the output folder).
+const DRONE_IMAGES: &str = "drone/images";
+const DRONE_LIDAR: &str = "drone/lidar";
+const DRONE_DEPTH: &str = "drone/depth";
+const SATELLITE: &str = "satellite";
+/// The merged tile index.
+const TILES_FILE: &str = "tiles.json";
+/// Version of the per-frame record layout (part of the parameter hash).
+const RECORD_VERSION: u32 = 1;
+/// The parameters of the build, inside [`STATE_DIR`].
+const PARAMS_FILE: &str = "params.json";
+
+/// A flight and the folder its relative paths are relative to.
+#[derive(Debug, Clone)]
+pub struct BuildInput {
+    /// The flight.
+    pub flight: Flight,
+    /// Its folder.
+    pub root: PathBuf,
+}
+
+impl BuildInput {
+    /// Reads `<folder>/flight.json`.
+    pub fn open(folder: impl Into<PathBuf>) -> Result<Self> {
+        let root = folder.into();
+        let flight = Flight::read(&root)?;
+        Ok(Self { flight, root })
+    }
+
+    fn path(&self, rel: &str) -> PathBuf {
+        Flight::resolve(&self.root, rel)
+    }
+}
+
+/// How footprints are computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FootprintChoice {
+    /// Exact camera rays against the DSM of the flight (the default; falls
+    /// back to a plane at the ground height under the camera without DSM).
+    #[default]
+    Exact,
+    /// Exact camera rays against the horizontal plane under the camera.
+    Plane,
+    /// The GTA-UAV formula from the pose's GTA angles (compatibility).
+    GtaFormula,
+}
+
+/// The tile stage.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TileStage {
+    /// Scheme and zoom levels.
+    pub scheme: crate::tiles::TileScheme,
+    /// Cutting parameters.
+    pub params: crate::tiles::TileParams,
+}
+
+impl Default for TileStage {
+    /// The GTA-UAV scheme with automatic zoom levels.
+    fn default() -> Self {
+        Self {
+            scheme: crate::tiles::TileScheme::Gta { zooms: Vec::new() },
+            params: crate::tiles::TileParams::default(),
+        }
+    }
+}
+
+/// Deepest automatic zoom level.
+const AUTO_MAX_ZOOM: u32 = 16;
+/// Automatic zoom levels keep tiles whose side is within this factor of
+/// the square root of the smallest and largest nominal footprint area (a
+/// tile much smaller or larger than a footprint can never reach the
+/// positive IoU: IoU <= min(A, T) / max(A, T)).
+const AUTO_TILE_FACTOR: f64 = 2.0;
+
+/// The nominal footprint side `sqrt(W L)` of a frame over flat ground at
+/// its height above ground (`None` without a height).
+fn nominal_side(k: &skyloc_core::camera::Intrinsics, hag: f64) -> f64 {
+    let w = hag * f64::from(k.width) / k.fx;
+    let l = hag * f64::from(k.height) / k.fy;
+    (w * l).sqrt()
+}
+
+/// The GTA scheme with `zooms: []` means "automatic": every level whose
+/// tile side lies in `[s_min / 2, 2 s_max]`, with `s_min`, `s_max` the
+/// smallest and largest nominal footprint side of the frames; at least the
+/// level nearest to that range.
+fn resolve_scheme(
+    map: &crate::tiles::MapSource,
+    scheme: &crate::tiles::TileScheme,
+    sides: (f64, f64),
+) -> crate::tiles::TileScheme {
+    use crate::tiles::TileScheme;
+    match scheme {
+        TileScheme::Gta { zooms } if zooms.is_empty() => {
+            let px = map.geo().map_or(1.0, |g| g.pixel_size()[0]);
+            let side_m = map.width().max(map.height()) as f64 * px;
+            let (lo, hi) = (sides.0 / AUTO_TILE_FACTOR, sides.1 * AUTO_TILE_FACTOR);
+            let tile = |z: u32| side_m / f64::from(1u32 << z);
+            let mut zooms: Vec<u32> = (0..=AUTO_MAX_ZOOM)
+                .filter(|&z| (lo..=hi).contains(&tile(z)))
+                .collect();
+            if zooms.is_empty() {
+                let target = (lo * hi).sqrt();
+                let z = (0..=AUTO_MAX_ZOOM)
+                    .min_by(|&a, &b| {
+                        (tile(a) / target).ln().abs().total_cmp(&(tile(b) / target).ln().abs())
+                    })
+                    .unwrap_or(0);
+                zooms.push(z);
+            }
+            TileScheme::Gta { zooms }
+        }
+        other => other.clone(),
+    }
+}
+
+/// The point-cloud stage.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CloudStage {
+    /// Frustum crop.
+    pub crop: crate::cloud::CropParams,
+    /// Sampling to a fixed count.
+    pub sample: crate::cloud::SampleParams,
+    /// Centre and scale to the unit sphere.
+    pub normalize: bool,
+}
+
+/// The depth-map stage.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DepthStage {
+    /// Splat parameters.
+    pub params: crate::depth::SplatParams,
+}
+
+/// How to split.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SplitChoice {
+    /// Seed of the same-area shuffle (first 4/5 train).
+    pub seed: u64,
+    /// Cross-area rule (`None`: no cross-area files).
+    pub cross: Option<CrossRule>,
+}
+
+impl Default for SplitChoice {
+    fn default() -> Self {
+        Self {
+            seed: DEFAULT_SPLIT_SEED,
+            cross: Some(CrossRule::MapCentre),
+        }
+    }
+}
+
+/// Default seed of the same-area split.
+pub const DEFAULT_SPLIT_SEED: u64 = 0;
+
+/// Cross-area split rules, in the loc frame of the pair files.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CrossRule {
+    /// Train west of the vertical line through the map's centre.
+    MapCentre,
+    /// Train where loc x < `x` (GTA-UAV: 3375).
+    VerticalLine {
+        /// The line.
+        x: f64,
+    },
+    /// Train where `normal . loc < offset`.
+    HalfPlane {
+        /// Line normal.
+        normal: [f64; 2],
+        /// Offset.
+        offset: f64,
+    },
+    /// Train inside the polygon (loc frame).
+    Polygon {
+        /// Vertices.
+        vertices: Vec<[f64; 2]>,
+    },
+    /// By region name (image name up to the first `_`).
+    Regions {
+        /// Train regions.
+        train: Vec<String>,
+        /// Test regions.
+        test: Vec<String>,
+    },
+}
+
+impl SplitChoice {
+    /// The split rules to apply: same-area, then cross-area when asked.
+    pub fn rules(&self, index: &crate::tiles::TileIndex) -> Result<Vec<crate::splits::SplitRule>> {
+        use crate::splits::SplitRule;
+        let mut rules = vec![SplitRule::SameArea { seed: self.seed }];
+        if let Some(cross) = &self.cross {
+            rules.push(match cross {
+                CrossRule::MapCentre => {
+                    let [w, h] = index.map_size_px;
+                    let centre = index.geo.pixel_to_map(w as f64 / 2.0, h as f64 / 2.0);
+                    SplitRule::VerticalLine {
+                        x: index.loc_from_map(centre)[0],
+                    }
+                }
+                CrossRule::VerticalLine { x } => SplitRule::VerticalLine { x: *x },
+                CrossRule::HalfPlane { normal, offset } => SplitRule::HalfPlane {
+                    normal: *normal,
+                    offset: *offset,
+                },
+                CrossRule::Polygon { vertices } => {
+                    SplitRule::Polygon(skyloc_core::polygon::Polygon::new(vertices.clone()))
+                }
+                CrossRule::Regions { train, test } => SplitRule::Regions {
+                    train: train.clone(),
+                    test: test.clone(),
+                },
+            });
+        }
+        Ok(rules)
+    }
+}
+
+/// Every parameter of a build (recorded in the manifest; its hash decides
+/// which frames a resumed build can reuse).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BuildParams {
+    /// Satellite tiles.
+    pub tiles: TileStage,
+    /// Footprints.
+    pub footprint: FootprintChoice,
+    /// Pairing thresholds and candidates.
+    pub pairing: crate::pairing::PairParams,
+    /// Point clouds (when the flight has a map cloud or per-frame clouds).
+    pub cloud: Option<CloudStage>,
+    /// Depth maps (needs the cloud stage).
+    pub depth: Option<DepthStage>,
+    /// Splits.
+    pub split: SplitChoice,
+}
+
+/// Progress of a long stage, for progress bars.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Progress<'a> {
+    /// The stage (`"tiles"`, `"frames"`, `"pairs"`).
+    pub stage: &'a str,
+    /// Items done.
+    pub done: usize,
+    /// Items in the stage.
+    pub total: usize,
+}
+
+/// What one processed frame left behind (`.skyloc/frames/<name>.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FrameRecord {
+    /// Frame name.
+    pub name: String,
+    /// Index in the flight.
+    pub index: usize,
+    /// Hash of the parameters and the frame's inputs.
+    pub hash: String,
+    /// Image file name under `drone/images`.
+    pub image: String,
+    /// blake3 of the input image.
+    pub image_blake3: String,
+    /// Footprint polygon, map frame.
+    pub footprint: Vec<[f64; 2]>,
+    /// Camera centre, map frame.
+    pub camera: [f64; 3],
+    /// GTA-UAV-style metadata.
+    pub metadata: crate::gta::DroneMetadata,
+    /// Cloud file name under `drone/lidar`, when written.
+    pub lidar: Option<String>,
+    /// Depth file name under `drone/depth`, when written.
+    pub depth: Option<String>,
+    /// Caption.
+    pub caption: String,
+    /// Warnings raised while processing (the frame may still be usable).
+    pub warnings: Vec<Warning>,
+}
+
+/// The result of a build or finish.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BuildReport {
+    /// The manifest (`None` after a shard's work phase only).
+    pub manifest: Option<Manifest>,
+    /// Counts of the phase that ran.
+    pub counts: Counts,
+    /// Warnings of the phase that ran.
+    pub warnings: Vec<Warning>,
+}
+
+/// The state a frame leaves in `.skyloc/frames/<name>.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "state", rename_all = "snake_case")]
+enum FrameState {
+    /// Processed.
+    Done(FrameRecord),
+    /// Skipped, with the reason.
+    Skipped(SkippedFrame),
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct SkippedFrame {
+    name: String,
+    index: usize,
+    hash: String,
+    warning: Warning,
+}
+
+/// The shared, read-only inputs of the work phase.
+struct Context<'a> {
+    input: &'a BuildInput,
+    out: &'a Path,
+    params: &'a BuildParams,
+    params_hash: String,
+    dsm: Option<DsmMosaic>,
+    map_cloud: Option<skyloc_core::pointcloud::PointCloud>,
+}
+
+/// Several DSM rasters answering as one elevation model (first hit wins,
+/// in the order of `map.dsm`).
+struct DsmMosaic(Vec<skyloc_core::raster::Dsm>);
+
+impl skyloc_core::elevation::ElevationModel for DsmMosaic {
+    fn height_at(&self, x: f64, y: f64) -> Option<f64> {
+        self.0.iter().find_map(|d| d.height_at(x, y))
+    }
+    fn height_range(&self) -> (f64, f64) {
+        self.0.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |acc, d| {
+            let (lo, hi) = d.height_range();
+            (acc.0.min(lo), acc.1.max(hi))
+        })
+    }
+    fn resolution(&self) -> f64 {
+        self.0
+            .iter()
+            .map(|d| d.resolution())
+            .fold(f64::INFINITY, f64::min)
+    }
+}
+
+fn state_path(out: &Path, name: &str) -> PathBuf {
+    out.join(STATE_DIR).join(FRAMES_SUBDIR).join(format!("{name}.json"))
+}
+
+fn tile_index_path(out: &Path) -> PathBuf {
+    out.join(STATE_DIR).join(TILES_SUBDIR).join("index.json")
+}
+
+fn mkdirs(out: &Path, rels: &[&str]) -> Result<()> {
+    for rel in rels {
+        let d = out.join(rel);
+        std::fs::create_dir_all(&d).map_err(|e| skyloc_core::Error::io(&d, e))?;
+    }
+    Ok(())
+}
+
+fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
+    let mut text = serde_json::to_string_pretty(value)
+        .map_err(|e| Error::params(format!("cannot serialise {}: {e}", path.display())))?;
+    text.push('\n');
+    write_bytes_atomic(path, text.as_bytes())?;
+    Ok(())
+}
+
+fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
+    let text = read_text(path)?;
+    serde_json::from_str(&text).map_err(|e| {
+        Error::Core(skyloc_core::Error::parse(
+            path,
+            skyloc_core::Location::Line(e.line() as u64),
+            e.to_string(),
+        ))
+    })
+}
+
+fn crs_differ(a: Option<&skyloc_core::crs::Crs>, b: Option<&skyloc_core::crs::Crs>) -> bool {
+    match (a.and_then(|c| c.epsg), b.and_then(|c| c.epsg)) {
+        (Some(x), Some(y)) => x != y,
+        _ => false,
+    }
+}
+
+/// Opens the ortho mosaic of the flight.
+fn open_map(input: &BuildInput) -> Result<(crate::tiles::MapSource, Vec<PathBuf>)> {
+    let manifest = input.root.join(skyloc_core::flight::FLIGHT_FILE);
+    if input.flight.map.ortho.is_empty() {
+        return Err(Error::input(
+            manifest,
+            "the flight has no ortho map (map.ortho is empty); satellite tiles need one",
+        ));
+    }
+    let paths: Vec<PathBuf> = input.flight.map.ortho.iter().map(|r| input.path(r)).collect();
+    let rasters = paths
+        .iter()
+        .map(skyloc_core::raster::read_u8)
+        .collect::<std::result::Result<Vec<_>, _>>()?;
+    let map = crate::tiles::MapSource::from_rasters(rasters)?;
+    if crs_differ(map.crs(), input.flight.crs.as_ref()) {
+        return Err(Error::input(
+            manifest,
+            format!(
+                "the ortho's CRS {:?} differs from the flight's {:?}",
+                map.crs(),
+                input.flight.crs
+            ),
+        ));
+    }
+    Ok((map, paths))
+}
+
+/// The work phase for one shard: tiles (shard 0) and this shard's frames.
+pub fn work(
+    input: &BuildInput,
+    out: &Path,
+    params: &BuildParams,
+    shard: Shard,
+    progress: &(dyn Fn(Progress<'_>) + Sync),
+) -> Result<BuildReport> {
+    let manifest_path = input.root.join(skyloc_core::flight::FLIGHT_FILE);
+    if input.flight.frames.is_empty() {
+        return Err(Error::input(manifest_path, "the flight has no frames"));
+    }
+    params.pairing.validate()?;
+    mkdirs(
+        out,
+        &[
+            DRONE_IMAGES,
+            SATELLITE,
+            &format!("{STATE_DIR}/{FRAMES_SUBDIR}"),
+            &format!("{STATE_DIR}/{TILES_SUBDIR}"),
+        ],
+    )?;
+    let params_file = out.join(STATE_DIR).join(PARAMS_FILE);
+    if let Ok(old) = read_json::<BuildParams>(&params_file)
+        && &old != params
+        && shard.count > 1
+    {
+        return Err(Error::input(
+            &params_file,
+            "another shard of this output folder used different parameters",
+        ));
+    }
+    write_json(&params_file, params)?;
+    let (map, _) = open_map(input)?;
+    let mut counts = Counts {
+        frames_in: input.flight.frames.len(),
+        ..Counts::default()
+    };
+
+
+    let dsm = if input.flight.map.dsm.is_empty() {
+        None
+    } else {
+        let tiles = input
+            .flight
+            .map
+            .dsm
+            .iter()
+            .map(|r| skyloc_core::raster::Dsm::open(input.path(r)))
+            .collect::<std::result::Result<Vec<_>, _>>()?;
+        Some(DsmMosaic(tiles))
+    };
+    let sides = input
+        .flight
+        .frames
+        .iter()
+        .filter_map(|f| {
+            let k = input.flight.intrinsics(f).ok()?;
+            let c = f.pose().ok()?.camera_center();
+            let hag = f.height_above_ground.or_else(|| {
+                let d = dsm.as_ref()?;
+                Some(c[2] - skyloc_core::elevation::ElevationModel::height_at(d, c[0], c[1])?)
+            })?;
+            (hag > 0.0).then(|| nominal_side(&k, hag))
+        })
+        .fold((f64::INFINITY, 0.0f64), |(lo, hi), s| (lo.min(s), hi.max(s)));
+    if !sides.0.is_finite() {
+        return Err(Error::input(
+            manifest_path,
+            "no frame has a usable pose, camera and height above ground",
+        ));
+    }
+    // Tiles: one shard cuts them all (tiles are few next to frames).
+    if shard.index == 0 {
+        progress(Progress {
+            stage: "tiles",
+            done: 0,
+            total: 1,
+        });
+        let scheme = resolve_scheme(&map, &params.tiles.scheme, sides);
+        let index = crate::tiles::cut_tiles(
+            &map,
+            &scheme,
+            &params.tiles.params,
+            &out.join(SATELLITE),
+        )?;
+        for t in &index.tiles {
+            *counts.tiles_per_zoom.entry(t.zoom).or_insert(0) += 1;
+        }
+        counts.tiles_skipped = index.filtered.len();
+        index.write_json(&tile_index_path(out))?;
+        progress(Progress {
+            stage: "tiles",
+            done: 1,
+            total: 1,
+        });
+    }
+    drop(map);
+    let map_cloud = match (&params.cloud, &input.flight.map.cloud) {
+        (Some(_), Some(rel)) => {
+            let path = input.path(rel);
+            let cloud = skyloc_core::pointcloud::read(&path)?;
+            if crs_differ(cloud.crs.as_ref(), input.flight.crs.as_ref()) {
+                return Err(Error::input(
+                    path,
+                    format!(
+                        "the cloud's CRS {:?} differs from the flight's {:?}",
+                        cloud.crs, input.flight.crs
+                    ),
+                ));
+            }
+            Some(cloud)
+        }
+        _ => None,
+    };
+    if params.cloud.is_some() {
+        mkdirs(out, &[DRONE_LIDAR])?;
+    }
+    if params.depth.is_some() {
+        mkdirs(out, &[DRONE_DEPTH])?;
+    }
+    let ctx = Context {
+        input,
+        out,
+        params,
+        params_hash: hash_json(&(RECORD_VERSION, params))?,
+        dsm,
+        map_cloud,
+    };
+    let mine: Vec<usize> = (0..input.flight.frames.len())
+        .filter(|&i| shard.owns(i))
+        .collect();
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let states: Vec<(FrameState, bool)> = mine
+        .par_iter()
+        .map(|&i| {
+            let r = process_frame(&ctx, i);
+            let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+            progress(Progress {
+                stage: "frames",
+                done: n,
+                total: mine.len(),
+            });
+            r
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let mut warnings = Vec::new();
+    for (state, reused) in &states {
+        match state {
+            FrameState::Done(r) => {
+                counts.frames_reused += usize::from(*reused);
+                counts.clouds += usize::from(r.lidar.is_some());
+                counts.depth_maps += usize::from(r.depth.is_some());
+                warnings.extend(r.warnings.iter().cloned());
+            }
+            FrameState::Skipped(s) => {
+                counts.frames_skipped += 1;
+                warnings.push(s.warning.clone());
+            }
+        }
+    }
+    warnings.sort();
+    Ok(BuildReport {
+        manifest: None,
+        counts,
+        warnings,
+    })
+}
+
+fn skipped(i: usize, name: &str, hash: &str, stage: &str, message: String) -> FrameState {
+    FrameState::Skipped(SkippedFrame {
+        name: name.to_owned(),
+        index: i,
+        hash: hash.to_owned(),
+        warning: Warning {
+            frame: name.to_owned(),
+            stage: stage.to_owned(),
+            message,
+        },
+    })
+}
+
+/// Processes frame `i`; returns its state and whether it was reused from
+/// an earlier run. Per-frame problems become a skipped state; only output
+/// failures are errors.
+fn process_frame(ctx: &Context<'_>, i: usize) -> Result<(FrameState, bool)> {
+    let flight = &ctx.input.flight;
+    let Some(frame) = flight.frames.get(i) else {
+        return Err(Error::params(format!("no frame {i}")));
+    };
+    let name = frame.name.as_str();
+    let hash = hash_json(&(&ctx.params_hash, frame, flight.cameras.get(&frame.camera)))?;
+    let state_file = state_path(ctx.out, name);
+    if let Ok(FrameState::Done(old)) = read_json::<FrameState>(&state_file)
+        && old.hash == hash
+        && outputs_exist(ctx.out, &old)
+    {
+        return Ok((FrameState::Done(old), true));
+    }
+    let state = match frame_outputs(ctx, i, frame, &hash) {
+        Ok(state) => state,
+        Err((stage, message)) => skipped(i, name, &hash, stage, message),
+    };
+    write_json(&state_file, &state)?;
+    Ok((state, false))
+}
+
+fn outputs_exist(out: &Path, r: &FrameRecord) -> bool {
+    out.join(DRONE_IMAGES).join(&r.image).is_file()
+        && r.lidar.as_ref().is_none_or(|f| out.join(DRONE_LIDAR).join(f).is_file())
+        && r.depth.as_ref().is_none_or(|f| out.join(DRONE_DEPTH).join(f).is_file())
+}
+
+type FrameFailure = (&'static str, String);
+
+fn frame_outputs(
+    ctx: &Context<'_>,
+    i: usize,
+    frame: &FlightFrame,
+    hash: &str,
+) -> std::result::Result<FrameState, FrameFailure> {
+    let flight = &ctx.input.flight;
+    let params = ctx.params;
+    let name = frame.name.as_str();
+    let pose = frame.pose().map_err(|e| ("input", format!("pose: {e}")))?;
+    let k = flight
+        .intrinsics(frame)
+        .map_err(|e| ("input", format!("camera: {e}")))?;
+    let image_path = ctx.input.path(&frame.image);
+    let bytes = skyloc_core::fsutil::read_file(&image_path).map_err(|e| ("input", e.to_string()))?;
+    let dims = image::ImageReader::new(std::io::Cursor::new(&bytes))
+        .with_guessed_format()
+        .map_err(|e| ("input", format!("{}: {e}", image_path.display())))?
+        .into_dimensions()
+        .map_err(|e| ("input", format!("{}: not a readable image: {e}", image_path.display())))?;
+    if dims != (k.width, k.height) {
+        return Err((
+            "input",
+            format!(
+                "{}: image is {} x {} but camera {:?} is {} x {}",
+                image_path.display(),
+                dims.0,
+                dims.1,
+                frame.camera,
+                k.width,
+                k.height
+            ),
+        ));
+    }
+    let center = pose.camera_center();
+    let ground_under = ctx
+        .dsm
+        .as_ref()
+        .and_then(|d| skyloc_core::elevation::ElevationModel::height_at(d, center[0], center[1]));
+    let hag = frame
+        .height_above_ground
+        .or(ground_under.map(|g| center[2] - g))
+        .ok_or(("footprint", "no height above ground and no DSM under the camera".to_owned()))?;
+    if !(hag > 0.0) {
+        return Err(("footprint", format!("camera {hag:.2} m above ground (below or on it)")));
+    }
+    let angles = skyloc_core::pose::EulerConvention::from_pose(
+        skyloc_core::pose::EulerKind::GtaUav,
+        &pose,
+    )
+    .angles();
+    let footprint = match params.footprint {
+        FootprintChoice::Exact => match &ctx.dsm {
+            Some(dsm) => crate::footprint::exact_footprint(
+                &pose,
+                &k,
+                crate::footprint::GroundModel::Elevation(dsm),
+            ),
+            None => crate::footprint::exact_footprint(
+                &pose,
+                &k,
+                crate::footprint::GroundModel::Plane(center[2] - hag),
+            ),
+        },
+        FootprintChoice::Plane => crate::footprint::exact_footprint(
+            &pose,
+            &k,
+            crate::footprint::GroundModel::Plane(center[2] - hag),
+        ),
+        FootprintChoice::GtaFormula => {
+            crate::footprint::gta_footprint(&crate::footprint::GtaFootprintInput {
+                height: hag,
+                rot_x: angles[0],
+                rot_y: angles[1],
+                rot_z: angles[2],
+                cx: center[0],
+                cy: center[1],
+                hfov_deg: k.hfov_deg(),
+                vfov_deg: k.vfov_deg(),
+            })
+        }
+    }
+    .map_err(|e| ("footprint", e.to_string()))?;
+
+    let ext = match skyloc_core::fsutil::extension_lower(&image_path) {
+        e if e.is_empty() => "png".to_owned(),
+        e => e,
+    };
+    let image_name = format!("{name}.{ext}");
+    write_bytes_atomic(&ctx.out.join(DRONE_IMAGES).join(&image_name), &bytes)
+        .map_err(|e| ("output", e.to_string()))?;
+    let mut warnings = Vec::new();
+    let mut lidar = None;
+    let mut depth = None;
+    if let Some(stage) = &params.cloud {
+        let source = match &frame.cloud {
+            Some(rel) => Some(
+                skyloc_core::pointcloud::read(&ctx.input.path(rel))
+                    .map_err(|e| ("cloud", e.to_string()))?,
+            ),
+            None => None,
+        };
+        if let Some(cloud) = source.as_ref().or(ctx.map_cloud.as_ref()) {
+            let cropped = crate::cloud::frustum_crop(cloud, &pose, &k, &stage.crop)
+                .map_err(|e| ("cloud", e.to_string()))?;
+            if cropped.is_empty() {
+                warnings.push(Warning {
+                    frame: name.to_owned(),
+                    stage: "cloud".to_owned(),
+                    message: "no point of the cloud inside the frustum".to_owned(),
+                });
+            } else {
+                if let Some(ds) = &params.depth {
+                    let map = crate::depth::splat(&cropped.positions, &ds.params)
+                        .map_err(|e| ("depth", e.to_string()))?;
+                    let file = format!("{name}.png");
+                    crate::depth::write_depth_png(&ctx.out.join(DRONE_DEPTH).join(&file), &map)
+                        .map_err(|e| ("output", e.to_string()))?;
+                    depth = Some(file);
+                }
+                let mut sampled = crate::cloud::sample(&cropped, &stage.sample)
+                    .map_err(|e| ("cloud", e.to_string()))?;
+                if stage.normalize {
+                    crate::cloud::normalize_unit_sphere(&mut sampled);
+                }
+                let file = format!("{name}.ply");
+                skyloc_core::pointcloud::write(
+                    &ctx.out.join(DRONE_LIDAR).join(&file),
+                    &sampled,
+                    &skyloc_core::pointcloud::WriteOptions::default(),
+                )
+                .map_err(|e| ("output", e.to_string()))?;
+                lidar = Some(file);
+            }
+        }
+    }
+    Ok(FrameState::Done(FrameRecord {
+        name: name.to_owned(),
+        index: i,
+        hash: hash.to_owned(),
+        image: image_name,
+        image_blake3: blake3::hash(&bytes).to_hex().to_string(),
+        footprint: footprint.vertices.clone(),
+        camera: center,
+        metadata: crate::gta::DroneMetadata {
+            height: hag,
+            drone_roll: 0.0,
+            drone_pitch: 0.0,
+            drone_yaw: angles[2],
+            cam_roll: angles[0],
+            cam_pitch: angles[1],
+            cam_yaw: angles[2],
+        },
+        lidar,
+        depth,
+        caption: frame.caption.clone().unwrap_or_default(),
+        warnings,
+    }))
+}
+
+/// Work and finish in one go (an unsharded build).
+pub fn build(
+    input: &BuildInput,
+    out: &Path,
+    params: &BuildParams,
+    progress: &(dyn Fn(Progress<'_>) + Sync),
+) -> Result<BuildReport> {
+    let worked = work(input, out, params, Shard::ALL, progress)?;
+    let mut report = finish(input, out, progress)?;
+    report.counts.frames_reused = worked.counts.frames_reused;
+    if let Some(m) = report.manifest.as_mut() {
+        m.counts.frames_reused = worked.counts.frames_reused;
+        write_json(&out.join(MANIFEST_FILE), m)?;
+    }
+    Ok(report)
+}
+
+/// The finish phase: pairs, splits, tile index, warnings and manifest
+/// from the state every shard left (with the parameters the shards
+/// recorded). Errors when a frame has no state (a shard did not run), when
+/// no frame could be paired, or when a split is empty.
+pub fn finish(
+    input: &BuildInput,
+    out: &Path,
+    progress: &(dyn Fn(Progress<'_>) + Sync),
+) -> Result<BuildReport> {
+    let flight = &input.flight;
+    let params_file = out.join(STATE_DIR).join(PARAMS_FILE);
+    if !params_file.is_file() {
+        return Err(Error::input(
+            out,
+            "not a dataset being built: no .skyloc/params.json (run `skyloc dataset build` first)",
+        ));
+    }
+    let params: BuildParams = read_json(&params_file)?;
+    let params = &params;
+    let index_path = tile_index_path(out);
+    if !index_path.is_file() {
+        return Err(Error::input(
+            out,
+            "no tile index: shard 0 of the build has not run (it cuts the tiles)",
+        ));
+    }
+    let index = crate::tiles::TileIndex::read_json(&index_path)?;
+    let mut counts = Counts {
+        frames_in: flight.frames.len(),
+        ..Counts::default()
+    };
+    for t in &index.tiles {
+        *counts.tiles_per_zoom.entry(t.zoom).or_insert(0) += 1;
+    }
+    counts.tiles_skipped = index.filtered.len();
+    if index.tiles.is_empty() {
+        return Err(Error::input(
+            out,
+            "no satellite tile was written (the map is empty or every tile was filtered)",
+        ));
+    }
+    let mut warnings = Vec::new();
+    let mut records = Vec::new();
+    let mut inputs = Vec::new();
+    let total = flight.frames.len();
+    for (i, frame) in flight.frames.iter().enumerate() {
+        let path = state_path(out, &frame.name);
+        if !path.is_file() {
+            return Err(Error::input(
+                out,
+                format!(
+                    "frame {:?} (number {i}) has no state: its shard has not run",
+                    frame.name
+                ),
+            ));
+        }
+        match read_json::<FrameState>(&path)? {
+            FrameState::Skipped(s) => {
+                counts.frames_skipped += 1;
+                warnings.push(s.warning);
+            }
+            FrameState::Done(r) => {
+                counts.clouds += usize::from(r.lidar.is_some());
+                counts.depth_maps += usize::from(r.depth.is_some());
+                warnings.extend(r.warnings.iter().cloned());
+                inputs.push(InputHash {
+                    path: frame.image.clone(),
+                    blake3: r.image_blake3.clone(),
+                });
+                let poly = skyloc_core::polygon::Polygon::new(r.footprint.clone());
+                let pairs = crate::pairing::pair_frame(
+                    &poly,
+                    [r.camera[0], r.camera[1]],
+                    &index,
+                    &params.pairing,
+                )?;
+                if pairs.is_dropped() {
+                    counts.frames_skipped += 1;
+                    warnings.push(Warning {
+                        frame: r.name.clone(),
+                        stage: "pairing".to_owned(),
+                        message: format!(
+                            "no tile with IoU above {} (footprint outside the map or too small)",
+                            params.pairing.semi_iou
+                        ),
+                    });
+                    continue;
+                }
+                counts.frames_paired += 1;
+                counts.queries += usize::from(pairs.is_query());
+                counts.positive_pairs += pairs.positives.len();
+                counts.semipositive_pairs += pairs.semipositives.len();
+                let Some(mean) = poly.vertex_mean() else {
+                    continue;
+                };
+                let mut rec = crate::gta::PairRecord {
+                    drone_img_dir: DRONE_IMAGES.to_owned(),
+                    drone_img_name: r.image.clone(),
+                    drone_loc_x_y: index.loc_from_map(mean),
+                    sate_img_dir: SATELLITE.to_owned(),
+                    pair_pos_sate_img_list: Vec::new(),
+                    pair_pos_sate_weight_list: Vec::new(),
+                    pair_pos_sate_loc_x_y_list: Vec::new(),
+                    pair_pos_semipos_sate_img_list: Vec::new(),
+                    pair_pos_semipos_sate_weight_list: Vec::new(),
+                    pair_pos_semipos_sate_loc_x_y_list: Vec::new(),
+                    drone_metadata: Some(r.metadata),
+                    drone_lidar_dir: r.lidar.as_ref().map(|_| DRONE_LIDAR.to_owned()),
+                    drone_lidar_name: r.lidar.clone(),
+                    drone_depth_dir: r.depth.as_ref().map(|_| DRONE_DEPTH.to_owned()),
+                    drone_depth_name: r.depth.clone(),
+                    drone_img_desc: Some(r.caption.clone()),
+                    extra: BTreeMap::new(),
+                };
+                rec.set_pairs(&pairs, &index);
+                records.push(rec);
+            }
+        }
+        progress(Progress {
+            stage: "pairs",
+            done: i + 1,
+            total,
+        });
+    }
+    if records.is_empty() {
+        return Err(Error::input(
+            out,
+            format!(
+                "no frame could be paired with a tile ({} frames, {} skipped; see the warnings)",
+                total, counts.frames_skipped
+            ),
+        ));
+    }
+    let mut outputs = Vec::new();
+    for rule in params.split.rules(&index)? {
+        let split = crate::splits::split_records(&records, &rule)?;
+        for (part, list) in [("train", &split.train), ("test", &split.test)] {
+            let file = format!("{}-area-drone2sate-{part}.json", rule.prefix());
+            if list.is_empty() {
+                return Err(Error::input(
+                    out,
+                    format!("the split {file} would be empty ({} records)", records.len()),
+                ));
+            }
+            let chosen: Vec<crate::gta::PairRecord> =
+                list.iter().filter_map(|&j| records.get(j).cloned()).collect();
+            crate::gta::write_pairs(&out.join(&file), &chosen)?;
+            counts.splits.insert(file.clone(), chosen.len());
+            outputs.push(file);
+        }
+    }
+    index.write_json(&out.join(TILES_FILE))?;
+    outputs.push(TILES_FILE.to_owned());
+    warnings.sort();
+    write_json(&out.join(WARNINGS_FILE), &warnings)?;
+    outputs.push(WARNINGS_FILE.to_owned());
+    for rel in flight
+        .map
+        .ortho
+        .iter()
+        .chain(&flight.map.dsm)
+        .chain(&flight.map.cloud)
+    {
+        inputs.push(InputHash {
+            path: rel.clone(),
+            blake3: hash_file(&input.path(rel))?,
+        });
+    }
+    inputs.sort();
+    let manifest = Manifest {
+        format: MANIFEST_FORMAT.to_owned(),
+        version: MANIFEST_VERSION,
+        schema: MANIFEST_SCHEMA.to_owned(),
+        software: concat!("skyloc-dataset ", env!("CARGO_PKG_VERSION")).to_owned(),
+        parameters: serde_json::to_value(params)
+            .map_err(|e| Error::params(format!("cannot serialise parameters: {e}")))?,
+        parameter_hash: hash_json(params)?,
+        inputs,
+        outputs,
+        counts: counts.clone(),
+        warnings: warnings.clone(),
+    };
+    write_json(&out.join(MANIFEST_FILE), &manifest)?;
+    Ok(BuildReport {
+        manifest: Some(manifest),
+        counts,
+        warnings,
+    })
+}
+
+impl Default for BuildParams {
+    fn default() -> Self {
+        Self {
+            tiles: TileStage::default(),
+            footprint: FootprintChoice::default(),
+            pairing: crate::pairing::PairParams::default(),
+            cloud: Some(CloudStage {
+                crop: crate::cloud::CropParams::default(),
+                sample: crate::cloud::SampleParams::default(),
+                normalize: false,
+            }),
+            depth: Some(DepthStage {
+                params: crate::depth::SplatParams::default(),
+            }),
+            split: SplitChoice::default(),
+        }
+    }
+}
