@@ -118,18 +118,32 @@ fn brighton_reconstruction() {
         assert!(prior.viewing_direction()[2] < -0.99);
     }
     let n = flight.frames.len() as f64;
-    let mean_yaw = yaw_diffs.iter().sum::<f64>() / n;
-    let max_yaw = yaw_diffs
+    // The XMP gimbal yaw agrees with the reconstruction within a few degrees
+    // on the outbound legs and is 180 degrees off on the return leg
+    // (DJI_0024-0029: the pixels side with the reconstruction, see
+    // brighton_poses_match_the_ortho).
+    let same: Vec<f64> = yaw_diffs
         .iter()
-        .fold(0.0f64, |m, d| m.max((d - mean_yaw).abs()));
+        .copied()
+        .filter(|d| d.abs() < 10.0)
+        .collect();
+    let flipped = yaw_diffs
+        .iter()
+        .filter(|d| (d.abs() - 180.0).abs() < 15.0)
+        .count();
+    let mean_yaw = same.iter().sum::<f64>() / same.len() as f64;
+    let max_yaw = same.iter().fold(0.0f64, |m, d| m.max(d.abs()));
     eprintln!(
         "brighton EXIF vs reconstruction: horizontal centre difference mean {:.2} m, max {:.2} m; \
-         heading recon - gimbal mean {mean_yaw:.2} deg, max deviation from mean {max_yaw:.2} deg",
+         heading recon - gimbal: {} frames within 10 deg (mean {mean_yaw:.2}, max |d| {max_yaw:.2}), \
+         {flipped} frames 180 deg off",
         sum_h / n,
-        max_h
+        max_h,
+        same.len()
     );
     assert!(max_h < 10.0 && sum_h / n < 5.0, "{} {max_h}", sum_h / n);
-    assert!(mean_yaw.abs() < 10.0, "{mean_yaw}");
+    assert_eq!(same.len() + flipped, flight.frames.len(), "{yaw_diffs:?}");
+    assert_eq!(flipped, 6, "{yaw_diffs:?}");
 
     // The flight folder written anywhere keeps the absolute paths.
     let out = tempfile::tempdir().unwrap();
@@ -406,4 +420,151 @@ fn shots_and_cameras_parsing() {
     std::fs::write(&c, "[1, 2").unwrap();
     let e = read_cameras(&c).unwrap_err().to_string();
     assert!(e.contains("cameras.json") && e.contains("line"), "{e}");
+}
+
+/// Mean Pearson correlation between photo pixels and the ortho pixels they
+/// project to (through `pose`, the camera with its distortion, onto the
+/// DSM), over a coarse pixel grid.
+fn ortho_correlation(
+    img: &image::GrayImage,
+    cam: &FlightCamera,
+    pose: &Pose,
+    ortho: &Raster<u8>,
+    dsm: &Raster<f32>,
+) -> f64 {
+    const STEP: u32 = 25;
+    let k = cam.intrinsics().unwrap();
+    let dist = cam.distortion();
+    let r = pose.rotation_matrix();
+    let c = pose.camera_center();
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    for v in (STEP / 2..img.height()).step_by(STEP as usize) {
+        for u in (STEP / 2..img.width()).step_by(STEP as usize) {
+            let pn = k.pixel_to_normalised([f64::from(u) + 0.5, f64::from(v) + 0.5]);
+            let Ok(n) = dist.undistort_normalised(pn) else {
+                continue;
+            };
+            let dc = [n[0], n[1], 1.0];
+            let d: Vec<f64> = (0..3)
+                .map(|i| (0..3).map(|j| r[j][i] * dc[j]).sum())
+                .collect();
+            let mut z = dsm.height_at(c[0], c[1]).unwrap_or(c[2] - 40.0);
+            let mut x = [0.0; 2];
+            for _ in 0..3 {
+                let t = (z - c[2]) / d[2];
+                x = [c[0] + t * d[0], c[1] + t * d[1]];
+                z = dsm.height_at(x[0], x[1]).unwrap_or(z);
+            }
+            let Some([col, row]) = ortho.map_to_pixel(x[0], x[1]) else {
+                continue;
+            };
+            if col < 0.0 || row < 0.0 {
+                continue;
+            }
+            let (col, row) = (col as usize, row as usize);
+            let (Some(rr), Some(gg), Some(bb)) = (
+                ortho.get(col, row, 0),
+                ortho.get(col, row, 1),
+                ortho.get(col, row, 2),
+            ) else {
+                continue;
+            };
+            if ortho.bands > 3 && ortho.get(col, row, 3) == Some(0) {
+                continue;
+            }
+            a.push(f64::from(img.get_pixel(u, v)[0]));
+            b.push(0.299 * f64::from(rr) + 0.587 * f64::from(gg) + 0.114 * f64::from(bb));
+        }
+    }
+    let n = a.len() as f64;
+    if a.len() < 50 {
+        return 0.0;
+    }
+    let (ma, mb) = (a.iter().sum::<f64>() / n, b.iter().sum::<f64>() / n);
+    let cov: f64 = a.iter().zip(&b).map(|(x, y)| (x - ma) * (y - mb)).sum();
+    let va: f64 = a.iter().map(|x| (x - ma).powi(2)).sum();
+    let vb: f64 = b.iter().map(|y| (y - mb).powi(2)).sum();
+    cov / (va * vb).sqrt()
+}
+
+/// The pose turned by `deg` about the vertical through its camera centre.
+fn yawed(pose: &Pose, deg: f64) -> Pose {
+    let q = enu_to_grid_rotation(&pose.rotation, deg).unwrap();
+    Pose::from_rotation_and_center(q, pose.camera_center())
+}
+
+/// Independent check of the rotation frame with the pixels: photos
+/// projected through the converted poses must match the ortho, best at
+/// zero extra yaw (a UTM reading of the rotations would peak at +γ).
+#[test]
+fn brighton_poses_match_the_ortho() {
+    let Some(dir) = shared_data("brighton") else {
+        return;
+    };
+    let (flight, _) = OdmSurvey::open(&dir, &OdmParams::default()).unwrap();
+    let ortho = skyloc_core::raster::read_u8(&flight.map.ortho[0]).unwrap();
+    let dsm = read_f32(&flight.map.dsm[0]).unwrap();
+    let gamma = flight.generator["grid_convergence_deg"].as_f64().unwrap();
+    let offsets: Vec<f64> = (-8..=8).map(|i| f64::from(i) * 0.25).collect();
+    let mut sums = vec![0.0; offsets.len()];
+    let (mut recon, mut prior, mut flipped) = (0.0, 0.0, 0.0);
+    let mut prior_by_frame = Vec::new();
+    let n = flight.frames.len() as f64;
+    for f in &flight.frames {
+        let img = image::open(&f.image).unwrap().to_luma8();
+        let cam = &flight.cameras[&f.camera];
+        let pose = f.pose().unwrap();
+        for (s, d) in sums.iter_mut().zip(&offsets) {
+            *s += ortho_correlation(&img, cam, &yawed(&pose, *d), &ortho, &dsm) / n;
+        }
+        recon += ortho_correlation(&img, cam, &pose, &ortho, &dsm) / n;
+        flipped += ortho_correlation(&img, cam, &yawed(&pose, 180.0), &ortho, &dsm) / n;
+        let p = ortho_correlation(&img, cam, &f.prior.unwrap().pose().unwrap(), &ortho, &dsm);
+        prior += p / n;
+        prior_by_frame.push(format!("{}:{p:.2}", f.name));
+    }
+    let best = sums
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.total_cmp(b.1))
+        .map(|(i, _)| offsets[i])
+        .unwrap();
+    eprintln!(
+        "brighton photo/ortho correlation: reconstruction {recon:.3}, rotated 180 deg {flipped:.3}, \
+         EXIF prior {prior:.3} ({}); extra-yaw scan {:?}, best {best} deg (gamma {gamma:.3})",
+        prior_by_frame.join(" "),
+        offsets
+            .iter()
+            .zip(&sums)
+            .map(|(d, s)| format!("{d}:{s:.3}"))
+            .collect::<Vec<_>>()
+    );
+    // Least-squares parabola through the scan: its vertex estimates the
+    // residual yaw of the rotation frame.
+    let (mut m, mut y) = ([[0.0f64; 3]; 3], [0.0f64; 3]);
+    for (d, s) in offsets.iter().zip(&sums) {
+        let phi = [d * d, *d, 1.0];
+        for i in 0..3 {
+            y[i] += phi[i] * s;
+            for j in 0..3 {
+                m[i][j] += phi[i] * phi[j];
+            }
+        }
+    }
+    let mat = nalgebra::Matrix3::from_fn(|i, j| m[i][j]);
+    let sol = mat.lu().solve(&nalgebra::Vector3::from(y)).unwrap();
+    let vertex = -sol[1] / (2.0 * sol[0]);
+    eprintln!(
+        "brighton residual yaw (parabola vertex) {vertex:.3} deg; a UTM reading would give +{gamma:.3}"
+    );
+    assert!(recon > 0.4, "{recon}");
+    assert!(
+        recon > flipped + 0.3 && recon > prior + 0.2,
+        "{recon} {flipped} {prior}"
+    );
+    assert!(best.abs() <= 0.5, "best extra yaw {best}");
+    assert!(
+        sol[0] < 0.0 && vertex.abs() < 0.5 * gamma,
+        "vertex {vertex}"
+    );
 }
