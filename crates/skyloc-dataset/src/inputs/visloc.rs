@@ -147,12 +147,12 @@ impl VisLocParams {
                 return Err(Error::params(format!("{name} = {v} must be in (0, 180)")));
             }
         }
-        if let Some([w, h]) = self.image_size {
-            if w == 0 || h == 0 {
-                return Err(Error::params(format!(
-                    "image_size {w} x {h} must be positive"
-                )));
-            }
+        if let Some([w, h]) = self.image_size
+            && (w == 0 || h == 0)
+        {
+            return Err(Error::params(format!(
+                "image_size {w} x {h} must be positive"
+            )));
         }
         Ok(())
     }
@@ -364,10 +364,13 @@ pub fn read_flight_csv(
     Ok((out, warnings))
 }
 
+/// Map name → `[LT_lat, LT_lon, RB_lat, RB_lon]` (degrees).
+pub type MapRanges = BTreeMap<String, [f64; 4]>;
+
 /// Reads `satellite_coordinates_range.csv`: map name → `[LT_lat, LT_lon,
 /// RB_lat, RB_lon]`. Missing columns are an error naming the file and
 /// column; bad rows are warnings naming the line.
-pub fn read_range_csv(path: &Path) -> Result<(BTreeMap<String, [f64; 4]>, Vec<Warning>)> {
+pub fn read_range_csv(path: &Path) -> Result<(MapRanges, Vec<Warning>)> {
     let text = skyloc_core::fsutil::read_text(path)?;
     let mut lines = text
         .lines()

@@ -231,10 +231,11 @@ fn scan_jpeg(bytes: &[u8]) -> std::result::Result<JpegSegments<'_>, String> {
             }
             out.size = Some((w, h));
         }
-        if marker == 0xE1 && out.xmp.is_none() {
-            if let Some(rest) = data.strip_prefix(XMP_SIGNATURE) {
-                out.xmp = Some(rest);
-            }
+        if marker == 0xE1
+            && out.xmp.is_none()
+            && let Some(rest) = data.strip_prefix(XMP_SIGNATURE)
+        {
+            out.xmp = Some(rest);
         }
         pos += len;
     }
