@@ -43,6 +43,21 @@
 //! camera height minus the DSM under the camera (the nadir point), else the
 //! XMP `RelativeAltitude` (height above the take-off point).
 //!
+//! ## Verified on the Brighton fixture (`../shared/data/brighton`)
+//!
+//! 18 frames, all reconstructed; camera centres equal the Point geometry
+//! in UTM 15N to < 1 cm; every optical axis within 2.7° of nadir;
+//! `fx = fy = 0.5617 · 1000 = 561.69 px`, `(cx, cy) = (500, 281)`. EXIF GPS
+//! vs reconstruction: horizontal distance mean 0.58 m, max 0.95 m. Photos
+//! projected through the converted poses onto the DSM correlate with the
+//! ortho at 0.45 (−0.03 when turned 180°); a yaw scan peaks at −0.15°,
+//! while reading the rotations as UTM (no convergence correction) would
+//! put it at +0.73°, which confirms the topocentric frame. The XMP gimbal
+//! yaw agrees with the reconstruction within 3.6° (mean −2.4°) on 12
+//! photos but is 180° off on the return leg (DJI_0024–0029), where the
+//! pixels side with the reconstruction: the EXIF prior is a genuinely bad
+//! prior there.
+//!
 //! Per-frame problems (unreadable photo, no EXIF or GPS, a photo missing
 //! from `shots.geojson`, non-finite numbers) give a [`Warning`] and the
 //! frame is skipped; whole-input problems (no folder, no photos, no ortho,

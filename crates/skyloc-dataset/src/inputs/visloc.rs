@@ -27,7 +27,7 @@
 //!   uses it).
 //! * Camera centre: `(lat, lon)` projected to that zone, z = height.
 //! * Rotation: a nadir camera whose image top points along the heading:
-//!   [`EulerConvention::YawPitchRoll`](skyloc_core::pose::EulerConvention::YawPitchRoll)
+//!   [`EulerConvention::YawPitchRoll`]
 //!   `{yaw: heading, pitch: -90, roll: 0}` (true north), turned into grid
 //!   axes by the grid convergence γ at the camera (`R_cam←utm =
 //!   R_cam←enu · Rz(−γ)`). Omega/Kappa are not used (heading-only, as the
