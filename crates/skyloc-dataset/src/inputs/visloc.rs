@@ -27,7 +27,7 @@
 //!   uses it).
 //! * Camera centre: `(lat, lon)` projected to that zone, z = height.
 //! * Rotation: a nadir camera whose image top points along the heading:
-//!   [`EulerConvention::YawPitchRoll`](skyloc_core::pose::EulerConvention::YawPitchRoll)
+//!   [`EulerConvention::YawPitchRoll`]
 //!   `{yaw: heading, pitch: -90, roll: 0}` (true north), turned into grid
 //!   axes by the grid convergence γ at the camera (`R_cam←utm =
 //!   R_cam←enu · Rz(−γ)`). Omega/Kappa are not used (heading-only, as the
@@ -147,12 +147,12 @@ impl VisLocParams {
                 return Err(Error::params(format!("{name} = {v} must be in (0, 180)")));
             }
         }
-        if let Some([w, h]) = self.image_size {
-            if w == 0 || h == 0 {
-                return Err(Error::params(format!(
-                    "image_size {w} x {h} must be positive"
-                )));
-            }
+        if let Some([w, h]) = self.image_size
+            && (w == 0 || h == 0)
+        {
+            return Err(Error::params(format!(
+                "image_size {w} x {h} must be positive"
+            )));
         }
         Ok(())
     }
@@ -364,10 +364,13 @@ pub fn read_flight_csv(
     Ok((out, warnings))
 }
 
+/// Map name → `[LT_lat, LT_lon, RB_lat, RB_lon]` (degrees).
+pub type MapRanges = BTreeMap<String, [f64; 4]>;
+
 /// Reads `satellite_coordinates_range.csv`: map name → `[LT_lat, LT_lon,
 /// RB_lat, RB_lon]`. Missing columns are an error naming the file and
 /// column; bad rows are warnings naming the line.
-pub fn read_range_csv(path: &Path) -> Result<(BTreeMap<String, [f64; 4]>, Vec<Warning>)> {
+pub fn read_range_csv(path: &Path) -> Result<(MapRanges, Vec<Warning>)> {
     let text = skyloc_core::fsutil::read_text(path)?;
     let mut lines = text
         .lines()
