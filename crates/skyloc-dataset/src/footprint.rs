@@ -183,7 +183,7 @@ pub fn gta_footprint_corners(input: &GtaFootprintInput) -> Result<[[f64; 2]; 4]>
 pub fn gta_footprint(input: &GtaFootprintInput) -> Result<Polygon> {
     let corners = gta_footprint_corners(input)?;
     let poly = Polygon::convex_hull(&corners);
-    if poly.len() < 3 || !(poly.area() > 0.0) {
+    if poly.len() < 3 || poly.area().is_nan() || poly.area() <= 0.0 {
         return Err(Error::params(format!(
             "footprint: degenerate GTA footprint for {input:?}"
         )));

@@ -452,7 +452,7 @@ mod tests {
         r.extra.insert("h".into(), serde_json::json!(200));
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("same-area-drone2sate-train.json");
-        write_pairs(&p, &[r.clone()]).unwrap();
+        write_pairs(&p, std::slice::from_ref(&r)).unwrap();
         let text = std::fs::read_to_string(&p).unwrap();
         for key in [
             "\"drone_img_dir\"",
@@ -523,7 +523,7 @@ mod tests {
         };
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("v.json");
-        write_visloc_pairs(&p, &[r.clone()]).unwrap();
+        write_visloc_pairs(&p, std::slice::from_ref(&r)).unwrap();
         assert!(
             std::fs::read_to_string(&p)
                 .unwrap()

@@ -71,6 +71,23 @@ impl Default for PairParams {
 }
 
 impl PairParams {
+    /// The GTA-UAV compatibility settings: thresholds 0.39 / 0.14, the ±6
+    /// window, zooms 4-7.
+    ///
+    /// One difference remains by design: the reference also computes IoUs
+    /// with tiles that have no file (index `2^z`, outside the mosaic, and
+    /// the dropped last row / column) and can list them; we pair only with
+    /// tiles present in the index (the gallery).
+    pub fn gta_uav() -> Self {
+        Self {
+            candidates: Candidates::GtaWindow {
+                radius: GTA_WINDOW_RADIUS,
+            },
+            zooms: Some(crate::gta::GTA_ZOOMS.to_vec()),
+            ..Self::default()
+        }
+    }
+
     /// Checks `0 <= semi_iou <= positive_iou < 1`.
     pub fn validate(&self) -> Result<()> {
         if !(self.semi_iou >= 0.0 && self.semi_iou <= self.positive_iou && self.positive_iou < 1.0)
@@ -370,7 +387,7 @@ fn tile_iou(
         (convex_intersection(fp, &tp).area(), tp.area())
     };
     let union = fp_area + tile_area - inter;
-    if !(union > 0.0) || !union.is_finite() {
+    if union.is_nan() || union <= 0.0 || !union.is_finite() {
         return 0.0;
     }
     (inter / union).clamp(0.0, 1.0)
@@ -399,7 +416,7 @@ pub fn pair_frame(
     params.validate()?;
     let fp = footprint.normalized();
     let fp_area = fp.area();
-    if fp.len() < 3 || !(fp_area > 0.0) || !fp_area.is_finite() {
+    if fp.len() < 3 || fp_area.is_nan() || fp_area <= 0.0 || !fp_area.is_finite() {
         return Err(Error::params(format!(
             "pairing: footprint must be a finite polygon of positive area, got {:?}",
             footprint.vertices

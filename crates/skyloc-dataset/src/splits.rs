@@ -173,7 +173,7 @@ pub fn split_indices(locs: &[[f64; 2]], regions: &[&str], rule: &SplitRule) -> R
             by(&|p| normal[0] * p[0] + normal[1] * p[1] < *offset, &mut res);
         }
         SplitRule::Polygon(poly) => {
-            if poly.len() < 3 || !(poly.area() > 0.0) {
+            if poly.len() < 3 || poly.area().is_nan() || poly.area() <= 0.0 {
                 return Err(Error::params("split: the train polygon has no area"));
             }
             by(&|p| poly.contains_point(p), &mut res);

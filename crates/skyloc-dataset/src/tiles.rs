@@ -157,6 +157,19 @@ impl Default for TileParams {
     }
 }
 
+impl TileParams {
+    /// The GTA-UAV compatibility settings: 256 px tiles, transparent tiles
+    /// skipped, the last row and column dropped, GTA-UAV loc frame, no
+    /// texture filter.
+    pub fn gta_uav() -> Self {
+        Self {
+            drop_last_row_col: true,
+            loc: LocConvention::GtaUav,
+            ..Self::default()
+        }
+    }
+}
+
 /// One tile of a [`TileIndex`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TileRecord {
@@ -249,6 +262,7 @@ const IDENTITY: GeoTransform = GeoTransform {
 
 impl TileIndex {
     /// An index from its parts; tiles are sorted by (zoom, x, y).
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         scheme: TileScheme,
         map_size_px: [usize; 2],
