@@ -1435,6 +1435,22 @@ mod tests {
         )
         .unwrap();
         assert!(!idx.tiles.is_empty());
+        // No regular levels: the GTA window is refused, the spatial index
+        // works on the (non axis-aligned) tile quads.
+        let t0 = &idx.tiles[0];
+        let c = [
+            (t0.bounds[0][0] + t0.bounds[1][0]) / 2.0,
+            (t0.bounds[0][1] + t0.bounds[1][1]) / 2.0,
+        ];
+        let fp = skyloc_core::polygon::Polygon::new(t0.corners.to_vec());
+        let win = crate::pairing::PairParams {
+            candidates: crate::pairing::Candidates::GtaWindow { radius: 6 },
+            ..Default::default()
+        };
+        assert!(crate::pairing::pair_frame(&fp, c, &idx, &win).is_err());
+        let p = crate::pairing::pair_frame(&fp, c, &idx, &Default::default()).unwrap();
+        assert_eq!(p.positives.len(), 1);
+        assert!((p.positives[0].iou - 1.0).abs() < 1e-9);
         for t in &idx.tiles {
             let ll = t.center_lon_lat.unwrap();
             assert!(
@@ -1442,6 +1458,54 @@ mod tests {
                 "{ll:?}"
             );
         }
+    }
+
+    #[test]
+    fn cut_index_matches_layout_and_drops_last() {
+        let map = MapSource::from_raster(checker(64, 64)).unwrap();
+        let params = TileParams {
+            tile_px: 8,
+            write: false,
+            ..TileParams::gta_uav()
+        };
+        let idx = cut_tiles(
+            &map,
+            &TileScheme::Gta { zooms: vec![1, 2] },
+            &params,
+            Path::new("/x"),
+        )
+        .unwrap();
+        let layout = TileIndex::gta_layout(64, &[1, 2], true).unwrap();
+        assert_eq!(idx.tiles, layout.tiles);
+        assert_eq!(idx.tiles.len(), 1 + 9);
+        assert!(idx.find(2, 3, 0).is_none() && idx.find(2, 2, 2).is_some());
+        // Loc: 0.45 * 16 * (2.5, 2.5) for tile 2_0_2_2.
+        let t = &idx.tiles[idx.find(2, 2, 2).unwrap()];
+        assert!((t.center_loc[0] - 0.45 * 16.0 * 2.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn georeferenced_loc_is_metres_south() {
+        let mut r = checker(32, 32);
+        r.geo = Some(GeoTransform::north_up(1000.0, 5000.0, 2.0, 2.0));
+        let map = MapSource::from_raster(r).unwrap();
+        let params = TileParams {
+            tile_px: 16,
+            write: false,
+            ..Default::default()
+        };
+        let idx = cut_tiles(
+            &map,
+            &TileScheme::Gta { zooms: vec![1] },
+            &params,
+            Path::new("/x"),
+        )
+        .unwrap();
+        let t = &idx.tiles[idx.find(1, 1, 0).unwrap()];
+        // Tile (1, 0): pixels 16..32 x 0..16 -> map x 1032..1064, y 4968..5000.
+        assert_eq!(t.bounds, [[1032.0, 4968.0], [1064.0, 5000.0]]);
+        assert_eq!(t.center_loc, [48.0, 16.0]);
+        assert_eq!(idx.loc.map_from_loc([48.0, 16.0]), [1048.0, 4984.0]);
     }
 
     #[test]
