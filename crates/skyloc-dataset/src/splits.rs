@@ -16,8 +16,11 @@ use crate::{Error, Result};
 use skyloc_core::polygon::Polygon;
 use std::path::{Path, PathBuf};
 
-/// The GTA-UAV cross-area line: train where loc x < 3375 (sate px 7500).
-pub const GTA_CROSS_AREA_X: f64 = 3375.0;
+/// The GTA-UAV cross-area line in satellite pixels.
+pub const GTA_CROSS_AREA_SATE_PX: f64 = 7500.0;
+/// The GTA-UAV cross-area line: train where loc x < `7500 * 0.45` (= 3375,
+/// computed as the reference does).
+pub const GTA_CROSS_AREA_X: f64 = GTA_CROSS_AREA_SATE_PX * crate::tiles::GTA_LOC_PER_PX;
 /// Same-area: `n / SAME_AREA_DEN * SAME_AREA_NUM` records are train.
 pub const SAME_AREA_NUM: usize = 4;
 /// See [`SAME_AREA_NUM`].
@@ -272,6 +275,11 @@ mod tests {
         // 0xE220..: top bit 1 -> j = 1: no swap.
         assert_eq!(shuffled_indices(2, 0), vec![0, 1]);
         assert!(shuffled_indices(0, 1).is_empty());
+    }
+
+    #[test]
+    fn cross_line_is_3375() {
+        assert_eq!(GTA_CROSS_AREA_X, 3375.0);
     }
 
     #[test]
