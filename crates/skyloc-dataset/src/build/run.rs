@@ -693,24 +693,31 @@ fn frame_outputs(
         &pose,
     )
     .angles();
+    let mut warnings = Vec::new();
+    let plane = crate::footprint::GroundModel::Plane(center[2] - hag);
     let footprint = match params.footprint {
         FootprintChoice::Exact => match &ctx.dsm {
             Some(dsm) => crate::footprint::exact_footprint(
                 &pose,
                 &k,
                 crate::footprint::GroundModel::Elevation(dsm),
-            ),
-            None => crate::footprint::exact_footprint(
-                &pose,
-                &k,
-                crate::footprint::GroundModel::Plane(center[2] - hag),
-            ),
+            )
+            .or_else(|e| {
+                // The DSM does not cover the whole view (a corner ray
+                // leaves it): the plane at the ground under the camera.
+                warnings.push(Warning {
+                    frame: name.to_owned(),
+                    stage: "footprint".to_owned(),
+                    message: format!(
+                        "{e}; used the plane z = {:.2} m under the camera",
+                        center[2] - hag
+                    ),
+                });
+                crate::footprint::exact_footprint(&pose, &k, plane)
+            }),
+            None => crate::footprint::exact_footprint(&pose, &k, plane),
         },
-        FootprintChoice::Plane => crate::footprint::exact_footprint(
-            &pose,
-            &k,
-            crate::footprint::GroundModel::Plane(center[2] - hag),
-        ),
+        FootprintChoice::Plane => crate::footprint::exact_footprint(&pose, &k, plane),
         FootprintChoice::GtaFormula => {
             crate::footprint::gta_footprint(&crate::footprint::GtaFootprintInput {
                 height: hag,
@@ -733,7 +740,6 @@ fn frame_outputs(
     let image_name = format!("{name}.{ext}");
     write_bytes_atomic(&ctx.out.join(DRONE_IMAGES).join(&image_name), &bytes)
         .map_err(|e| ("output", e.to_string()))?;
-    let mut warnings = Vec::new();
     let mut lidar = None;
     let mut depth = None;
     if let Some(stage) = &params.cloud {
