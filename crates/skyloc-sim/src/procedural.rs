@@ -177,9 +177,16 @@ impl ProceduralParams {
     pub fn validate(&self) -> Result<()> {
         let p = self;
         if !p.origin.iter().all(|v| v.is_finite()) {
-            return Err(Error::params(format!("origin {:?} must be finite", p.origin)));
+            return Err(Error::params(format!(
+                "origin {:?} must be finite",
+                p.origin
+            )));
         }
-        if !p.size_m.iter().all(|&v| v.is_finite() && v > 0.0 && v <= MAX_SIDE_M) {
+        if !p
+            .size_m
+            .iter()
+            .all(|&v| v.is_finite() && v > 0.0 && v <= MAX_SIDE_M)
+        {
             return Err(Error::params(format!(
                 "size_m {:?} must be positive and at most {MAX_SIDE_M} m per side",
                 p.size_m
@@ -457,7 +464,14 @@ impl ProceduralScene {
                 let x = min[0] + (i as f64 + 0.5) / n as f64 * params.size_m[0];
                 let y = min[1] + (j as f64 + 0.5) / n as f64 * params.size_m[1];
                 terrain.push(
-                    fbm_d(seeds.terrain, x, y, params.relief_wavelength_m, TERRAIN_OCTAVES).0,
+                    fbm_d(
+                        seeds.terrain,
+                        x,
+                        y,
+                        params.relief_wavelength_m,
+                        TERRAIN_OCTAVES,
+                    )
+                    .0,
                 );
                 urban.push(fbm(seeds.urban, x, y, URBAN_WAVELENGTH_M, URBAN_OCTAVES));
                 forest.push(fbm(seeds.forest, x, y, FOREST_WAVELENGTH_M, FOREST_OCTAVES));
@@ -467,10 +481,7 @@ impl ProceduralScene {
         let urban_thr = quantile(urban, 1.0 - params.urban_fraction);
         let forest_thr = quantile(forest, 1.0 - params.forest_fraction);
         let roads = RoadNet::generate(params.seed, min, max, params.main_road_spacing_m);
-        let (az, el) = (
-            SUN_AZIMUTH_DEG.to_radians(),
-            SUN_ELEVATION_DEG.to_radians(),
-        );
+        let (az, el) = (SUN_AZIMUTH_DEG.to_radians(), SUN_ELEVATION_DEG.to_radians());
         let sun = [az.sin() * el.cos(), az.cos() * el.cos(), el.sin()];
         let low = if water_level.is_finite() {
             water_level.max(-params.relief_m)
@@ -593,7 +604,10 @@ impl ProceduralScene {
             dj,
             cos: theta.cos(),
             sin: theta.sin(),
-            centre: [(di as f64 + 0.5) * DISTRICT_M, (dj as f64 + 0.5) * DISTRICT_M],
+            centre: [
+                (di as f64 + 0.5) * DISTRICT_M,
+                (dj as f64 + 0.5) * DISTRICT_M,
+            ],
             pitch,
             offset: [h(3) * pitch[0], h(4) * pitch[1]],
         }
@@ -706,11 +720,7 @@ impl ProceduralScene {
                 if !inside || !self.is_urban(x, y) {
                     return None;
                 }
-                if self
-                    .roads
-                    .query(x, y, BUILDING_ROAD_CLEARANCE_M)
-                    .is_some()
-                {
+                if self.roads.query(x, y, BUILDING_ROAD_CLEARANCE_M).is_some() {
                     return None;
                 }
                 let t = self.terrain(x, y).0;
@@ -720,15 +730,15 @@ impl ProceduralScene {
                 base = base.max(t);
             }
         }
-        let (rise, ridge_along_a) = if n_rects == 1 && height < GABLE_MAX_HEIGHT_M && rng.range(0.0, 1.0) < 0.6
-        {
-            let w = rects[0][2] - rects[0][0];
-            let h = rects[0][3] - rects[0][1];
-            let along_a = w >= h;
-            (0.5 * w.min(h) * rng.range(0.35, 0.75), along_a)
-        } else {
-            (0.0, true)
-        };
+        let (rise, ridge_along_a) =
+            if n_rects == 1 && height < GABLE_MAX_HEIGHT_M && rng.range(0.0, 1.0) < 0.6 {
+                let w = rects[0][2] - rects[0][0];
+                let h = rects[0][3] - rects[0][1];
+                let along_a = w >= h;
+                (0.5 * w.min(h) * rng.range(0.35, 0.75), along_a)
+            } else {
+                (0.0, true)
+            };
         let roof = ROOF_COLOURS[(rng.next_u64() % ROOF_COLOURS.len() as u64) as usize];
         let roof = scale3(roof, rng.range(0.85, 1.15));
         Some(Building {
@@ -804,7 +814,8 @@ impl ProceduralScene {
         // Ground of the lot: sidewalk, lawn, paved lot, park or plaza.
         let len_a = d.pitch[0] - 2.0 * STREET_HALF_M;
         let len_b = d.pitch[1] - 2.0 * STREET_HALF_M;
-        let sidewalk = a < SIDEWALK_M || b < SIDEWALK_M || a > len_a - SIDEWALK_M || b > len_b - SIDEWALK_M;
+        let sidewalk =
+            a < SIDEWALK_M || b < SIDEWALK_M || a > len_a - SIDEWALK_M || b > len_b - SIDEWALK_M;
         let lot_hash = hash3(self.seeds.lot ^ hb, k as i64, row as i64, 9);
         let lawn = !sidewalk && !plaza && (park || unit(lot_hash) < URBAN_LAWN_SHARE);
         let tree_density = if park {
@@ -975,8 +986,13 @@ impl ProceduralScene {
             }
         }
         let ph = hash3(self.seeds.parcel, pi, pj, 1);
-        let forest =
-            fbm(self.seeds.forest, site[0], site[1], FOREST_WAVELENGTH_M, FOREST_OCTAVES) > self.forest_thr;
+        let forest = fbm(
+            self.seeds.forest,
+            site[0],
+            site[1],
+            FOREST_WAVELENGTH_M,
+            FOREST_OCTAVES,
+        ) > self.forest_thr;
         let r = unit(ph);
         let class = if forest {
             LandCover::Forest

@@ -257,12 +257,7 @@ fn fetch_colour(r: &Raster<u8>, i: usize) -> Option<[f64; 4]> {
     {
         return None;
     }
-    Some([
-        f64::from(rgb[0]),
-        f64::from(rgb[1]),
-        f64::from(rgb[2]),
-        0.0,
-    ])
+    Some([f64::from(rgb[0]), f64::from(rgb[1]), f64::from(rgb[2]), 0.0])
 }
 
 /// Elevation of a DSM pixel (band 0, NaN = no data).
@@ -324,7 +319,10 @@ pub fn metres_per_unit_of(crs: &Crs) -> Result<f64> {
     let mut wkt = wkt.trim();
     // A compound CRS: its first member is the horizontal one.
     for key in ["COMPD_CS[", "COMPOUNDCRS["] {
-        if wkt.get(..key.len()).is_some_and(|h| h.eq_ignore_ascii_case(key)) {
+        if wkt
+            .get(..key.len())
+            .is_some_and(|h| h.eq_ignore_ascii_case(key))
+        {
             let body = wkt.get(key.len()..).unwrap_or("");
             if let Some(pos) = body.find(|ch: char| ch.is_ascii_uppercase()) {
                 wkt = &body[pos..];
@@ -369,7 +367,9 @@ fn linear_unit(wkt: &str) -> Option<f64> {
                             .is_some_and(|p| !p.is_ascii_alphanumeric() && *p != b'_');
                     for key in ["UNIT[", "LENGTHUNIT["] {
                         if starts_word
-                            && rest.get(..key.len()).is_some_and(|h| h.eq_ignore_ascii_case(key))
+                            && rest
+                                .get(..key.len())
+                                .is_some_and(|h| h.eq_ignore_ascii_case(key))
                         {
                             let body = rest.get(key.len()..).unwrap_or("");
                             let end = body.find(']').unwrap_or(body.len());
@@ -421,10 +421,13 @@ fn grid_cloud(
             max[k] = max[k].max(p[k]);
         }
     }
-    let fill_pad = fill as f64 * cell;
-    let (x0, y1) = (min[0] - fill_pad, max[1] + fill_pad);
-    let nx = ((max[0] + fill_pad - x0) / cell).floor() + 1.0;
-    let ny = ((y1 - (min[1] - fill_pad)) / cell).floor() + 1.0;
+    // Cells are aligned to multiples of `cell`, padded by `fill` cells.
+    let pad = fill as f64;
+    let c0 = (min[0] / cell).floor() - pad;
+    let c1 = (max[0] / cell).floor() + pad;
+    let r_bottom = (min[1] / cell).floor() - pad;
+    let r_top = (max[1] / cell).floor() + pad;
+    let (nx, ny) = (c1 - c0 + 1.0, r_top - r_bottom + 1.0);
     if !(nx * ny <= MAX_CLOUD_CELLS as f64) {
         return Err(Error::Scene(format!(
             "{}: a {nx} x {ny} DSM at {cell} units per cell exceeds {MAX_CLOUD_CELLS} cells; use larger cells",
@@ -432,10 +435,11 @@ fn grid_cloud(
         )));
     }
     let (nx, ny) = (nx as usize, ny as usize);
+    let (x0, y1) = (c0 * cell, (r_top + 1.0) * cell);
     let mut z = vec![f32::NAN; nx * ny];
     for p in &pts {
-        let c = (((p[0] - x0) / cell).floor() as usize).min(nx - 1);
-        let r = (((y1 - p[1]) / cell).floor() as usize).min(ny - 1);
+        let c = ((p[0] / cell).floor() - c0).clamp(0.0, (nx - 1) as f64) as usize;
+        let r = (r_top - (p[1] / cell).floor()).clamp(0.0, (ny - 1) as f64) as usize;
         if let Some(v) = z.get_mut(r * nx + c) {
             let pz = p[2] as f32;
             if !(v.is_finite() && *v >= pz) {
@@ -456,7 +460,12 @@ fn grid_cloud(
                 for dr in -1i64..=1 {
                     for dc in -1i64..=1 {
                         let (rr, cc) = (r as i64 + dr, c as i64 + dc);
-                        if (dr, dc) == (0, 0) || rr < 0 || cc < 0 || rr >= ny as i64 || cc >= nx as i64 {
+                        if (dr, dc) == (0, 0)
+                            || rr < 0
+                            || cc < 0
+                            || rr >= ny as i64
+                            || cc >= nx as i64
+                        {
                             continue;
                         }
                         if let Some(v) = prev.get(rr as usize * nx + cc as usize)
@@ -555,7 +564,9 @@ impl RealScene {
             }
             RealElevation::Cloud { path, cell_m } => {
                 if !(cell_m.is_finite() && *cell_m > 0.0) {
-                    return Err(Error::params(format!("cloud cell_m {cell_m} must be positive")));
+                    return Err(Error::params(format!(
+                        "cloud cell_m {cell_m} must be positive"
+                    )));
                 }
                 // The cloud's CRS decides the units of the cell size.
                 let cloud = skyloc_core::pointcloud::read(path)?;
@@ -597,7 +608,10 @@ impl RealScene {
             (Some(rasters), _) => {
                 let mut lo = f64::INFINITY;
                 let mut hi = f64::NEG_INFINITY;
-                let names: Vec<String> = rasters.iter().map(|(p, _)| p.display().to_string()).collect();
+                let names: Vec<String> = rasters
+                    .iter()
+                    .map(|(p, _)| p.display().to_string())
+                    .collect();
                 for (_, r) in &rasters {
                     if let Some((a, b)) = r.valid_range(0) {
                         lo = lo.min(a);

@@ -132,7 +132,12 @@ pub(crate) fn texture(seed: u64, x: f64, y: f64, wavelength: f64, octaves: u32, 
     for o in 0..octaves {
         norm += amp;
         if wl >= 2.0 * gsd {
-            s += amp * value(seed.wrapping_add(u64::from(o) * 0x1000_0001), x / wl, y / wl);
+            s += amp
+                * value(
+                    seed.wrapping_add(u64::from(o) * 0x1000_0001),
+                    x / wl,
+                    y / wl,
+                );
         }
         wl /= LACUNARITY;
         amp *= GAIN;

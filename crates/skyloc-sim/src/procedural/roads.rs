@@ -53,8 +53,12 @@ impl RoadNet {
     pub(crate) fn generate(seed: u64, min: [f64; 2], max: [f64; 2], spacing: f64) -> Self {
         let margin = 2.0 * STEP_M;
         let origin = [min[0] - margin, min[1] - margin];
-        let nx = (((max[0] - min[0]) + 2.0 * margin) / INDEX_CELL_M).ceil().max(1.0) as usize;
-        let ny = (((max[1] - min[1]) + 2.0 * margin) / INDEX_CELL_M).ceil().max(1.0) as usize;
+        let nx = (((max[0] - min[0]) + 2.0 * margin) / INDEX_CELL_M)
+            .ceil()
+            .max(1.0) as usize;
+        let ny = (((max[1] - min[1]) + 2.0 * margin) / INDEX_CELL_M)
+            .ceil()
+            .max(1.0) as usize;
         let mut net = RoadNet {
             segments: Vec::new(),
             cells: vec![Vec::new(); nx * ny],
@@ -73,7 +77,11 @@ impl RoadNet {
             let n = (span / spacing).round().max(1.0) as usize;
             for k in 0..n {
                 let offset = min[across] + (k as f64 + rng.range(0.25, 0.75)) * span / n as f64;
-                let base = if axis == 0 { 0.0 } else { std::f64::consts::FRAC_PI_2 };
+                let base = if axis == 0 {
+                    0.0
+                } else {
+                    std::f64::consts::FRAC_PI_2
+                };
                 let mut p = [0.0; 2];
                 p[axis] = min[axis] - margin;
                 p[across] = offset;

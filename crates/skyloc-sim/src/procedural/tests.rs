@@ -10,15 +10,21 @@ fn small(seed: u64) -> ProceduralScene {
 
 #[test]
 fn same_seed_same_bytes_different_seed_different() {
-    let a = small(7).window([800.0, 900.0], [880.0, 960.0], 0.5).unwrap();
-    let b = small(7).window([800.0, 900.0], [880.0, 960.0], 0.5).unwrap();
+    let a = small(7)
+        .window([800.0, 900.0], [880.0, 960.0], 0.5)
+        .unwrap();
+    let b = small(7)
+        .window([800.0, 900.0], [880.0, 960.0], 0.5)
+        .unwrap();
     assert_eq!(a.rgb, b.rgb);
     assert_eq!(
         a.elevation.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
         b.elevation.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
     );
     assert_eq!(a.labels, b.labels);
-    let c = small(8).window([800.0, 900.0], [880.0, 960.0], 0.5).unwrap();
+    let c = small(8)
+        .window([800.0, 900.0], [880.0, 960.0], 0.5)
+        .unwrap();
     let same = a.rgb.iter().zip(&c.rgb).filter(|(p, q)| p == q).count();
     assert!(same < a.rgb.len() / 10, "{same} of {} equal", a.rgb.len());
     assert!(a.elevation.iter().all(|z| z.is_finite()));
@@ -30,20 +36,22 @@ fn overlapping_windows_agree() {
     let gsd = 0.5;
     let a = s.window([1000.0, 1000.0], [1060.0, 1040.0], gsd).unwrap();
     let b = s.window([1030.0, 1020.0], [1100.0, 1070.0], gsd).unwrap();
-    // Pixel offsets of b's origin in a's grid.
-    let dc = ((b.origin[0] - a.origin[0]) / gsd).round() as usize;
-    let dr = ((a.origin[1] - b.origin[1]) / gsd).round() as usize;
     let mut compared = 0;
     for r in 0..b.height {
         for c in 0..b.width {
-            let (ar, ac) = (r + dr, c + dc);
-            if ar >= a.height || ac >= a.width {
+            let [x, y] = b.pixel_center(c, r);
+            let ac = ((x - a.origin[0]) / gsd - 0.5).round();
+            let ar = ((a.origin[1] - y) / gsd - 0.5).round();
+            if ac < 0.0 || ar < 0.0 || ac >= a.width as f64 || ar >= a.height as f64 {
                 continue;
             }
-            let (ia, ib) = (ar * a.width + ac, r * b.width + c);
-            assert_eq!(a.rgb[ia], b.rgb[ib]);
+            let (ia, ib) = (ar as usize * a.width + ac as usize, r * b.width + c);
+            assert_eq!(a.rgb[ia], b.rgb[ib], "at {x} {y}");
             assert_eq!(a.elevation[ia].to_bits(), b.elevation[ib].to_bits());
-            assert_eq!(a.labels.as_ref().unwrap()[ia], b.labels.as_ref().unwrap()[ib]);
+            assert_eq!(
+                a.labels.as_ref().unwrap()[ia],
+                b.labels.as_ref().unwrap()[ib]
+            );
             compared += 1;
         }
     }
@@ -110,7 +118,10 @@ fn default_scene_has_every_class() {
     assert_eq!(counts[0], 0);
     let (lo, hi) = s.info().height_range;
     for &z in &w.elevation {
-        assert!(f64::from(z) >= lo - 1e-3 && f64::from(z) <= hi + 1e-3, "{z} not in {lo}..{hi}");
+        assert!(
+            f64::from(z) >= lo - 1e-3 && f64::from(z) <= hi + 1e-3,
+            "{z} not in {lo}..{hi}"
+        );
     }
     // Water is flat.
     let water: Vec<f32> = labels
@@ -137,9 +148,16 @@ fn objects_rise_above_the_terrain() {
             max_above[l] = max_above[l].max(above);
         }
     }
-    assert!(max_above[LandCover::Building as usize] >= 10.0, "{max_above:?}");
-    assert!(max_above[LandCover::Building as usize] <= MAX_OBJECT_M + 1e-6);
-    assert!(max_above[LandCover::Forest as usize] >= 10.0, "{max_above:?}");
+    assert!(
+        max_above[LandCover::Building as usize] >= 10.0,
+        "{max_above:?}"
+    );
+    // The base is the highest terrain under the footprint.
+    assert!(max_above[LandCover::Building as usize] <= MAX_OBJECT_M + 5.0);
+    assert!(
+        max_above[LandCover::Forest as usize] >= 10.0,
+        "{max_above:?}"
+    );
     assert!(max_above[LandCover::Field as usize] < 1e-6);
 }
 
@@ -169,7 +187,10 @@ fn params_are_checked_and_serialisable() {
         },
     ];
     for p in bad {
-        assert!(matches!(ProceduralScene::new(p), Err(Error::InvalidParams(_))));
+        assert!(matches!(
+            ProceduralScene::new(p),
+            Err(Error::InvalidParams(_))
+        ));
     }
     let p = ProceduralParams {
         seed: 42,

@@ -60,7 +60,11 @@ fn autzen_from_the_cloud() {
     assert!((info.gsd - 0.3048).abs() < 1e-9);
     // The highest DSM cell is the highest point, in metres.
     let cloud = skyloc_core::pointcloud::read(&las).unwrap();
-    let zmax = cloud.positions.iter().map(|p| p[2]).fold(f64::MIN, f64::max);
+    let zmax = cloud
+        .positions
+        .iter()
+        .map(|p| p[2])
+        .fold(f64::MIN, f64::max);
     assert!(
         (info.height_range.1 - zmax * 0.3048).abs() < 1e-3,
         "{:?} {zmax}",
@@ -165,7 +169,10 @@ fn mosaic_equals_the_whole_image() {
     // A window across the centre (all four tiles), at an odd GSD.
     let (a, b) = (one.info().min, one.info().max);
     let c = [0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1])];
-    let (lo, hi) = ([c[0] - 9000.0, c[1] - 7000.0], [c[0] + 9000.0, c[1] + 7000.0]);
+    let (lo, hi) = (
+        [c[0] - 9000.0, c[1] - 7000.0],
+        [c[0] + 9000.0, c[1] + 7000.0],
+    );
     let wa = one.window(lo, hi, 130.0).unwrap();
     let wb = four.window(lo, hi, 130.0).unwrap();
     assert_eq!(wa.rgb, wb.rgb);
@@ -215,9 +222,15 @@ fn crs_mismatch_no_overlap_no_georeference_no_elevation() {
     let m = msg(open(&ortho, &dsm_far));
     assert!(m.contains("do not overlap") && m.contains("far.tif"), "{m}");
     let m = msg(open(&ortho, &dsm_nan));
-    assert!(m.contains("no valid elevation") && m.contains("nan.tif"), "{m}");
+    assert!(
+        m.contains("no valid elevation") && m.contains("nan.tif"),
+        "{m}"
+    );
     let m = msg(open(&bare, &dsm_ok));
-    assert!(m.contains("no georeference") && m.contains("bare.tif"), "{m}");
+    assert!(
+        m.contains("no georeference") && m.contains("bare.tif"),
+        "{m}"
+    );
     // The DSM without CRS takes the ortho's; the extent is the intersection.
     let s = open(&ortho, &dsm_ok).unwrap();
     assert_eq!(s.info().min, [500_000.0, 4_000_040.0]);
@@ -252,7 +265,11 @@ fn alpha_zero_is_no_data() {
     .unwrap();
     let w = s.window([0.0, 0.0], [10.0, 10.0], 1.0).unwrap();
     for (i, p) in w.rgb.iter().enumerate() {
-        let expected = if i % 10 < 5 { [200, 100, 50] } else { [0, 0, 0] };
+        let expected = if i % 10 < 5 {
+            [200, 100, 50]
+        } else {
+            [0, 0, 0]
+        };
         assert_eq!(*p, expected, "pixel {i}");
     }
     assert!(w.elevation.iter().all(|&z| z == 3.0));
@@ -293,9 +310,8 @@ fn cloud_gridding_takes_the_highest_point_and_fills_small_holes() {
 fn linear_units() {
     let feet = r#"PROJCS["x",GEOGCS["g",DATUM["d",SPHEROID["s",6378137,298.25]],PRIMEM["Greenwich",0],UNIT["degree",0.0174532925199433]],PROJECTION["Lambert_Conformal_Conic_2SP"],PARAMETER["false_easting",1312335.958005249],UNIT["foot",0.3048,AUTHORITY["EPSG","9002"]]]"#;
     assert_eq!(metres_per_unit_of(&Crs::from_wkt(feet)).unwrap(), 0.3048);
-    let compound = format!(
-        r#"COMPD_CS["c",{feet},VERT_CS["v",VERT_DATUM["n",2005],UNIT["foot",0.3048]]]"#
-    );
+    let compound =
+        format!(r#"COMPD_CS["c",{feet},VERT_CS["v",VERT_DATUM["n",2005],UNIT["foot",0.3048]]]"#);
     assert_eq!(
         metres_per_unit_of(&Crs::from_wkt(compound)).unwrap(),
         0.3048
