@@ -210,7 +210,7 @@ impl ProceduralParams {
                 p.relief_wavelength_m
             )));
         }
-        if !(p.main_road_spacing_m >= 100.0) {
+        if p.main_road_spacing_m.is_nan() || p.main_road_spacing_m < 100.0 {
             return Err(Error::params(format!(
                 "main_road_spacing_m {} must be at least 100 m (infinite for none)",
                 p.main_road_spacing_m

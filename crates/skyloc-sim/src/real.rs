@@ -428,7 +428,7 @@ fn grid_cloud(
     let r_bottom = (min[1] / cell).floor() - pad;
     let r_top = (max[1] / cell).floor() + pad;
     let (nx, ny) = (c1 - c0 + 1.0, r_top - r_bottom + 1.0);
-    if !(nx * ny <= MAX_CLOUD_CELLS as f64) {
+    if !(nx * ny).is_finite() || nx * ny > MAX_CLOUD_CELLS as f64 {
         return Err(Error::Scene(format!(
             "{}: a {nx} x {ny} DSM at {cell} units per cell exceeds {MAX_CLOUD_CELLS} cells; use larger cells",
             path.display()
@@ -618,7 +618,7 @@ impl RealScene {
                         hi = hi.max(b);
                     }
                 }
-                if !(lo <= hi) {
+                if lo > hi {
                     return Err(Error::Scene(format!(
                         "{}: no valid elevation (all samples are nodata/NaN)",
                         names.join(", ")
