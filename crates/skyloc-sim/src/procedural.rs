@@ -667,13 +667,13 @@ impl ProceduralScene {
             return None;
         }
         let setback = rng.range(2.0, 7.0) + SIDEWALK_M;
-        let side = rng.range(1.5, 4.0);
+        let side = rng.range(1.0, 3.0);
         let width = lw - 2.0 * side;
         let max_depth = (rd - setback - 2.0).min(25.0);
-        if width < 6.0 || max_depth < 6.0 {
+        if width < 6.0 || max_depth < 8.0 {
             return None;
         }
-        let depth = rng.range(6.0, max_depth);
+        let depth = rng.range(8.0, max_depth);
         let a0 = key.k as f64 * lw + side;
         let back = key.row + 1 == rows && rows == 2;
         let row0 = key.row as f64 * rd;

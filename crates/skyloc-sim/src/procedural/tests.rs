@@ -248,3 +248,37 @@ fn throughput() {
         rayon::current_num_threads()
     );
 }
+
+/// Writes a preview PNG of a window to `$SKYLOC_PREVIEW` (manual check).
+#[test]
+#[ignore]
+fn preview() {
+    let Ok(out) = std::env::var("SKYLOC_PREVIEW") else {
+        return;
+    };
+    let s = ProceduralScene::new(ProceduralParams::default()).unwrap();
+    let x0: f64 = std::env::var("SKYLOC_PREVIEW_X")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(600.0);
+    let y0: f64 = std::env::var("SKYLOC_PREVIEW_Y")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(600.0);
+    let g: f64 = std::env::var("SKYLOC_PREVIEW_GSD")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0.5);
+    let w = s
+        .window([x0, y0], [x0 + 384.0 * g, y0 + 384.0 * g], g)
+        .unwrap();
+    let raw: Vec<u8> = w.rgb.iter().flatten().copied().collect();
+    let img = image::RgbImage::from_raw(w.width as u32, w.height as u32, raw).unwrap();
+    let mut bytes = Vec::new();
+    img.write_to(
+        &mut std::io::Cursor::new(&mut bytes),
+        image::ImageFormat::Png,
+    )
+    .unwrap();
+    skyloc_core::fsutil::write_bytes_atomic(std::path::Path::new(&out), &bytes).unwrap();
+}
