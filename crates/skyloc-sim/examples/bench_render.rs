@@ -102,6 +102,24 @@ fn tilted_north(c: [f64; 3], tilt_deg: f64) -> Result<Pose> {
     Ok(Pose::from_camera_center(&r, c)?)
 }
 
+/// User + system CPU seconds of this process (Linux `/proc/self/stat`,
+/// 100 ticks per second); 0 elsewhere. On a loaded machine CPU time is a
+/// better measure of the work than wall time.
+fn cpu_seconds() -> f64 {
+    const TICKS_PER_SECOND: f64 = 100.0;
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
+        return 0.0;
+    };
+    // Fields after the parenthesised command name; utime, stime are the
+    // 14th and 15th fields overall.
+    let Some(rest) = stat.rsplit(')').next() else {
+        return 0.0;
+    };
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let tick = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    (tick(11) + tick(12)) / TICKS_PER_SECOND
+}
+
 fn main() -> Result<()> {
     let city = City {
         info: SceneInfo {
@@ -126,16 +144,24 @@ fn main() -> Result<()> {
         ),
     ] {
         let out = render(&city, &pose, &k, &params)?;
-        let t0 = Instant::now();
+        let (t0, c0) = (Instant::now(), cpu_seconds());
         for _ in 0..frames {
             std::hint::black_box(render(&city, &pose, &k, &params)?);
         }
         let per_frame = t0.elapsed().as_secs_f64() / f64::from(frames);
-        let t1 = Instant::now();
+        let cpu_frame = (cpu_seconds() - c0) / f64::from(frames);
+        let (t1, c1) = (Instant::now(), cpu_seconds());
         for _ in 0..frames {
             std::hint::black_box(city.window(out.window_min, out.window_max, out.window_gsd)?);
         }
         let fetch = t1.elapsed().as_secs_f64() / f64::from(frames);
+        let cpu_fetch = (cpu_seconds() - c1) / f64::from(frames);
+        println!(
+            "{name}: CPU time per frame {:.1} ms (scene fetch {:.1} ms, renderer {:.1} ms)",
+            cpu_frame * 1e3,
+            cpu_fetch * 1e3,
+            (cpu_frame - cpu_fetch) * 1e3
+        );
         let cells = ((out.window_max[0] - out.window_min[0]) / out.window_gsd).round()
             * ((out.window_max[1] - out.window_min[1]) / out.window_gsd).round();
         println!(

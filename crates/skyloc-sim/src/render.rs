@@ -101,7 +101,9 @@ pub struct RenderParams {
     /// beyond it is not drawn (counts as "beyond far").
     pub far: f64,
     /// Window GSD, metres per cell. `None`: automatic, i.e.
-    /// [`AUTO_GSD_FRACTION`] of the image GSD at the nearest visible ground,
+    /// [`AUTO_GSD_FRACTION`] of the image GSD (depth / focal length) at the
+    /// nearest visible ground (the nearest point of the view at or below
+    /// the ground height under the camera, within the scene's height range),
     /// clamped to `[native * AUTO_GSD_FLOOR_FACTOR, native *
     /// AUTO_GSD_CEIL_FACTOR]`, then coarsened (by 5 % steps) until the
     /// window fits `max_window_pixels`. An explicit GSD whose window exceeds
@@ -231,7 +233,7 @@ impl Camera {
     }
 
     /// World point to camera frame.
-    fn to_camera(&self, p: [f64; 3]) -> [f64; 3] {
+    fn world_to_camera(&self, p: [f64; 3]) -> [f64; 3] {
         let r = &self.r;
         [
             r[0][0] * p[0] + r[0][1] * p[1] + r[0][2] * p[2] + self.t[0],
@@ -284,7 +286,49 @@ fn check_camera(info: &SceneInfo, scene: &dyn Scene, c: [f64; 3]) -> Result<()> 
 }
 
 /// Exact bounding box of frustum ∩ height slab, clipped to the extent.
-fn view_window(info: &SceneInfo, cam: &Camera, near: f64, far: f64) -> Result<ViewWindow> {
+/// Frustum edges `((point, depth), (point, depth))` clipped to the slab
+/// `lo <= z <= hi`: horizontal bounding box and smallest depth of the
+/// clipped parts (infinite when nothing is left).
+fn clip_to_slab(edges: &[Edge], lo: f64, hi: f64) -> ([f64; 2], [f64; 2], f64) {
+    let mut min = [f64::INFINITY; 2];
+    let mut max = [f64::NEG_INFINITY; 2];
+    let mut nearest = f64::INFINITY;
+    for &((a, da), (b, db)) in edges {
+        // Clip a + s (b - a), s in [0, 1], to lo <= z <= hi.
+        let (mut s0, mut s1) = (0.0_f64, 1.0_f64);
+        let dz = b[2] - a[2];
+        if dz.abs() < f64::MIN_POSITIVE {
+            if a[2] < lo || a[2] > hi {
+                continue;
+            }
+        } else {
+            let (ta, tb) = ((lo - a[2]) / dz, (hi - a[2]) / dz);
+            s0 = s0.max(ta.min(tb));
+            s1 = s1.min(ta.max(tb));
+            if s0 > s1 {
+                continue;
+            }
+        }
+        for s in [s0, s1] {
+            let p = [a[0] + s * (b[0] - a[0]), a[1] + s * (b[1] - a[1])];
+            min = [min[0].min(p[0]), min[1].min(p[1])];
+            max = [max[0].max(p[0]), max[1].max(p[1])];
+            nearest = nearest.min(da + s * (db - da));
+        }
+    }
+    (min, max, nearest)
+}
+
+/// A frustum edge: two (world point, depth) ends.
+type Edge = (([f64; 3], f64), ([f64; 3], f64));
+
+fn view_window(
+    info: &SceneInfo,
+    cam: &Camera,
+    near: f64,
+    far: f64,
+    ground_under: Option<f64>,
+) -> Result<ViewWindow> {
     let (zmin, zmax) = info.height_range;
     if !(zmin.is_finite() && zmax.is_finite() && zmax >= zmin) {
         return Err(Error::Scene(format!(
@@ -305,32 +349,17 @@ fn view_window(info: &SceneInfo, cam: &Camera, near: f64, far: f64) -> Result<Vi
         edges.push((vert(i, near), vert(i + 1, near)));
         edges.push((vert(i, far), vert(i + 1, far)));
     }
-    let mut min = [f64::INFINITY; 2];
-    let mut max = [f64::NEG_INFINITY; 2];
-    let mut nearest = f64::INFINITY;
-    for ((a, da), (b, db)) in edges {
-        // Clip a + s (b - a), s in [0, 1], to zmin <= z <= zmax.
-        let (mut s0, mut s1) = (0.0_f64, 1.0_f64);
-        let dz = b[2] - a[2];
-        if dz.abs() < f64::MIN_POSITIVE {
-            if a[2] < zmin || a[2] > zmax {
-                continue;
-            }
-        } else {
-            let (ta, tb) = ((zmin - a[2]) / dz, (zmax - a[2]) / dz);
-            s0 = s0.max(ta.min(tb));
-            s1 = s1.min(ta.max(tb));
-            if s0 > s1 {
-                continue;
-            }
-        }
-        for s in [s0, s1] {
-            let p = [a[0] + s * (b[0] - a[0]), a[1] + s * (b[1] - a[1])];
-            min = [min[0].min(p[0]), min[1].min(p[1])];
-            max = [max[0].max(p[0]), max[1].max(p[1])];
-            nearest = nearest.min(da + s * (db - da));
-        }
-    }
+    let (min, max, nearest_slab) = clip_to_slab(&edges, zmin, zmax);
+    // The "nearest ground" for the automatic GSD: the nearest visible point
+    // at or below the ground under the camera (roofs above it are sampled
+    // somewhat finer than the image, not coarser).
+    let zref = ground_under.map_or(zmax, |g| g.clamp(zmin, zmax));
+    let (_, _, nearest_ground) = clip_to_slab(&edges, zmin, zref);
+    let nearest = if nearest_ground.is_finite() {
+        nearest_ground
+    } else {
+        nearest_slab
+    };
     if !(nearest.is_finite() && min[0].is_finite() && max[0].is_finite()) {
         return Err(frame_error(
             cam.c,
@@ -410,7 +439,8 @@ pub fn render(
     let info = scene.info();
     let cam = Camera::new(pose, k);
     check_camera(info, scene, cam.c)?;
-    let view = view_window(info, &cam, params.near, params.far)?;
+    let ground_under = scene.height_at(cam.c[0], cam.c[1]);
+    let view = view_window(info, &cam, params.near, params.far, ground_under)?;
     let gsd = choose_gsd(info, &view, k, params)?;
     // One cell of margin so that bilinear lookups at the border have data.
     let min = [view.min[0] - gsd, view.min[1] - gsd];
@@ -455,7 +485,7 @@ pub fn render(
 
 /// Checks a scene window's sizes (scenes are external code).
 fn check_window(w: &SceneWindow) -> Result<()> {
-    let n = w.width.checked_mul(w.height).unwrap_or(usize::MAX);
+    let n = w.width.saturating_mul(w.height);
     let labels_ok = w.labels.as_ref().is_none_or(|l| l.len() == n);
     if w.rgb.len() != n || w.elevation.len() != n || !labels_ok {
         return Err(Error::Scene(format!(
@@ -525,7 +555,7 @@ fn rasterise(win: &SceneWindow, cam: &Camera, params: &RenderParams) -> Result<V
             for c in 0..ww {
                 let x = win.origin[0] + (c as f64 + 0.5) * win.gsd;
                 let z = win.elevation.get(r * ww + c).copied().unwrap_or(f32::NAN);
-                let p = cam.to_camera([x, y, f64::from(z)]);
+                let p = cam.world_to_camera([x, y, f64::from(z)]);
                 let ok = z.is_finite() && p[2] >= near;
                 verts.push(if ok {
                     Vert {
@@ -767,7 +797,7 @@ fn triangle_depth(win: &SceneWindow, cam: &Camera, d: [f64; 3], id: usize) -> Op
     let qw = win.width - 1;
     let (c, r) = (q % qw, q / qw);
     let a = mesh_vertex(win, c, r)?;
-    let (b, e) = if id % 2 == 0 {
+    let (b, e) = if id.is_multiple_of(2) {
         (mesh_vertex(win, c + 1, r)?, mesh_vertex(win, c + 1, r + 1)?)
     } else {
         (mesh_vertex(win, c + 1, r + 1)?, mesh_vertex(win, c, r + 1)?)
