@@ -670,7 +670,18 @@ pub fn motion_blur(img: &Raster<u8>, params: &MotionBlurParams) -> Result<Raster
             for &(dx, dy, wt) in &taps {
                 let sy = (y + dy).clamp(0, h - 1) as usize;
                 let srow = &src[sy * row_len..(sy + 1) * row_len];
-                for x in 0..w {
+                // Interior: x + dx inside the row, a straight slice offset.
+                let x0 = (-dx).clamp(0, w);
+                let x1 = (w - dx).clamp(x0, w);
+                let (a0, a1) = (x0 as usize * RGB, x1 as usize * RGB);
+                if a1 > a0 {
+                    let s0 = (x0 + dx) as usize * RGB;
+                    for (a, &s) in acc[a0..a1].iter_mut().zip(&srow[s0..s0 + (a1 - a0)]) {
+                        *a += wt * f32::from(s);
+                    }
+                }
+                // Edges: clamped.
+                for x in (0..x0).chain(x1..w) {
                     let sx = (x + dx).clamp(0, w - 1) as usize;
                     let (a, s) = (x as usize * RGB, sx * RGB);
                     for ch in 0..RGB {

@@ -69,8 +69,11 @@ pub struct TrajectoryFrame {
 pub struct Trajectory {
     /// The frames, in flight order.
     pub frames: Vec<TrajectoryFrame>,
-    /// `(frame name, reason)` of every planned frame that was dropped
-    /// (unknown ground height, camera at or below the ground).
+    /// `(frame name, reason)` of every planned frame that was dropped:
+    /// the ground height below it is unknown (`Scene::height_at` is `None`;
+    /// also for fixed map-frame heights, since `altitude_agl` needs it) or
+    /// the camera is at or below the ground. Frame names keep the planned
+    /// index, so the kept frames may have gaps in their numbering.
     pub skipped: Vec<(String, String)>,
 }
 
@@ -168,7 +171,7 @@ impl Builder<'_> {
         } else {
             (z, z - ground)
         };
-        if !(agl > 0.0) {
+        if agl.is_nan() || agl <= 0.0 {
             self.out.skipped.push((
                 name,
                 format!("camera at {zc:.2} m is not above the ground at {ground:.2} m"),

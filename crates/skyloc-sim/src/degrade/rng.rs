@@ -90,7 +90,7 @@ impl SplitMix64 {
     /// Poisson sample of mean `lambda >= 0`: exact inversion below
     /// [`POISSON_EXACT_BELOW`], `max(0, round(λ + sqrt(λ) z))` above.
     pub(crate) fn poisson(&mut self, lambda: f64) -> f64 {
-        if !(lambda > 0.0) {
+        if lambda.is_nan() || lambda <= 0.0 {
             return 0.0;
         }
         if lambda < POISSON_EXACT_BELOW {

@@ -279,6 +279,29 @@ fn motion_blur_spreads_an_impulse() {
         let m = k.iter().find(|t| t.0 == -dx && t.1 == -dy).unwrap();
         assert!((m.2 - w).abs() < 1e-6);
     }
+    // Kernels wider than the image clamp at both edges.
+    let tiny = gradient(3, 2);
+    let long = MotionBlurParams {
+        length_px: 21.0,
+        angle_deg: 0.0,
+    };
+    let out = motion_blur(&tiny, &long).unwrap();
+    let manual: Vec<u8> = (0..2usize)
+        .flat_map(|y| {
+            let tiny = &tiny;
+            (0..3i32).flat_map(move |x| {
+                (0..3).map(move |ch| {
+                    let s: f32 = (-10i32..=10)
+                        .map(|d| f32::from(tiny.get((x + d).clamp(0, 2) as usize, y, ch).unwrap()))
+                        .sum();
+                    (s / 21.0).round() as u8
+                })
+            })
+        })
+        .collect();
+    for (a, b) in out.data.iter().zip(&manual) {
+        assert!(a.abs_diff(*b) <= 1, "{:?} vs {manual:?}", out.data);
+    }
     // Constant images are unchanged (edges clamped).
     let c = flat(20, 10, 77);
     assert_eq!(motion_blur(&c, &MotionBlurParams::default()).unwrap(), c);
