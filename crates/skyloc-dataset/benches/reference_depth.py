@@ -166,7 +166,8 @@ def main():
     else:
         w, h, half = a.width or 384, a.height or 384, 6 if a.half is None else a.half
         run = lambda: visloc_splat(pts, a.yaw, w, h, half, a.impl)
-    out = run()  # warm-up
+    if a.repeat > 1:
+        run()  # warm-up
     t0 = time.perf_counter()
     for _ in range(a.repeat):
         out = run()

@@ -9,7 +9,7 @@
 //!
 //! Sweeps K = 5, 11, 21, 41 (half = 2, 5, 10, 20) on a 960 x 540 grid: our
 //! box splat is O(W*H) whatever K. With `--python`, the reference is timed
-//! at each K (scipy `convolve2d`, and numpy shifted sums at K = 11) and the
+//! at each K (numpy separable shifted sums; scipy `convolve2d` at K = 11) and the
 //! Rust GTA / VisLoc compatibility outputs are compared with it pixel by
 //! pixel.
 
@@ -164,7 +164,7 @@ fn main() -> Res<()> {
 
     println!(
         "\n{:>4} | {:>12} | {:>14} | {:>16} | {:>9}",
-        "K", "ours box ms", "rust gta ms", "python gta ms", "speed-up"
+        "K", "ours box ms", "rust gta ms", "numpy gta ms", "speed-up"
     );
     println!("{}", "-".repeat(70));
     for half in HALVES {
@@ -188,7 +188,7 @@ fn main() -> Res<()> {
             Some(py) => {
                 let out = tmp.path().join(format!("gta_{half}.raw"));
                 let rep = if half > 5 { 1 } else { repeat.min(3) };
-                let ms = python_ms(py, &script, &py_args("gta", half, "scipy", rep, &out))?;
+                let ms = python_ms(py, &script, &py_args("gta", half, "numpy", rep, &out))?;
                 let (n, m) = diff_u16(&img.data, &std::fs::read(&out)?);
                 Some((ms, n, m))
             }
@@ -196,14 +196,14 @@ fn main() -> Res<()> {
         };
         match py {
             Some((ms, n, m)) => println!(
-                "{k:>4} | {t_ours:>12.2} | {t_gta:>14.2} | {ms:>16.1} | {:>8.0}x   (rust gta vs scipy: {n} px differ, max {m})",
+                "{k:>4} | {t_ours:>12.2} | {t_gta:>14.2} | {ms:>16.1} | {:>8.0}x   (rust gta vs numpy: {n} px differ, max {m})",
                 ms / t_ours
             ),
             None => println!("{k:>4} | {t_ours:>12.2} | {t_gta:>14.2} | {:>16} |", "-"),
         }
     }
 
-    // K = 11 bit-exactness against the numpy shifted-sum reference, and
+    // K = 11 against the scipy convolve2d reference, and
     // the VisLoc variant (13 x 13).
     let gta = GtaSplatParams {
         width: GRID_W,
@@ -219,15 +219,11 @@ fn main() -> Res<()> {
     let (t_vis, vimg) = time_ms(repeat, || Ok(visloc_splat(&pts, VISLOC_YAW_DEG, &vis)?))?;
     println!("\nrust visloc (13 x 13) ms: {t_vis:.2}");
     if let Some(py) = &python {
-        let out = tmp.path().join("gta_numpy.raw");
-        let ms = python_ms(
-            py,
-            &script,
-            &py_args("gta", 5, "numpy", repeat.min(3), &out),
-        )?;
+        let out = tmp.path().join("gta_scipy.raw");
+        let ms = python_ms(py, &script, &py_args("gta", 5, "scipy", 1, &out))?;
         let (n, m) = diff_u16(&img.data, &std::fs::read(&out)?);
         println!(
-            "python gta K=11 numpy shifted sums ms: {ms:.1}; rust gta vs it: {n} px differ (max {m})"
+            "python gta K=11 scipy convolve2d ms: {ms:.1}; rust gta vs it: {n} px differ (max {m})"
         );
         for imp in ["numpy", "scipy"] {
             let out = tmp.path().join(format!("visloc_{imp}.raw"));

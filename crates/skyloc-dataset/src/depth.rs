@@ -176,7 +176,7 @@ fn grid_bounds(pts: &[[f64; 3]], params: &SplatParams) -> Result<(f64, f64, f64,
         SplatExtent::FitCloud => {
             let mut lo = [f64::INFINITY; 2];
             let mut hi = [f64::NEG_INFINITY; 2];
-            for p in pts {
+            for p in pts.iter().filter(|p| p.iter().all(|v| v.is_finite())) {
                 for k in 0..2 {
                     lo[k] = lo[k].min(p[k]);
                     hi[k] = hi[k].max(p[k]);
@@ -218,102 +218,119 @@ fn grid_bounds(pts: &[[f64; 3]], params: &SplatParams) -> Result<(f64, f64, f64,
 #[derive(Clone, Copy)]
 struct Cell {
     v: f64,
-    z: f64,
     fx: f64,
     fy: f64,
 }
+
+/// "No point" in the per-cell winner index.
+const EMPTY: u32 = u32::MAX;
 
 /// Our top-down splat (see the module docs). Errors on an empty cloud,
 /// a zero or oversized grid, or bad bounds; points outside the grid and
 /// non-finite points are ignored. Deterministic and independent of the
 /// thread count.
+///
+/// Cost: one pass over the points (the per-cell reduction keeps the index
+/// of the highest point), then `O(W*H)` for [`SplatKernel::Box`] whatever
+/// its size (two-channel separable prefix sums), `O(W*H*K^2)` for
+/// [`SplatKernel::InverseDistance`]. A pixel is valid when its window
+/// holds an occupied cell, tested exactly as "weight sum > 0".
 pub fn splat(points: &[[f64; 3]], params: &SplatParams) -> Result<DepthMap> {
     let (w, h) = (params.width, params.height);
     let half = params.kernel.half();
     reference::check_grid(w, h, half)?;
-    if !(params.weight_eps.is_finite() && params.weight_eps > 0.0) {
+    let eps = params.weight_eps;
+    if !(eps.is_finite() && eps > 0.0) {
         return Err(Error::params(format!(
-            "splat: weight_eps {} must be positive",
-            params.weight_eps
+            "splat: weight_eps {eps} must be positive"
         )));
     }
-    let pts: Vec<[f64; 3]> = points
-        .iter()
-        .copied()
-        .filter(|p| p.iter().all(|v| v.is_finite()))
-        .collect();
-    if pts.is_empty() {
+    if points.len() >= EMPTY as usize {
+        return Err(Error::params(format!(
+            "splat: {} points exceed the limit of {}",
+            points.len(),
+            EMPTY - 1
+        )));
+    }
+    let finite = |p: &[f64; 3]| p.iter().all(|v| v.is_finite());
+    if !points.iter().any(finite) {
         return Err(Error::params("splat: no finite point"));
     }
-    let (x0, y_top, pw, ph) = grid_bounds(&pts, params)?;
-    // Reduction: highest z per cell, first in input order on ties.
-    let mut cells: Vec<Option<Cell>> = vec![None; w * h];
-    for p in &pts {
-        let u = (p[0] - x0) / pw;
-        let t = (y_top - p[1]) / ph;
-        if !((0.0..=w as f64).contains(&u) && (0.0..=h as f64).contains(&t)) {
+    let (x0, y_top, pw, ph) = grid_bounds(points, params)?;
+    let (wf, hf) = (w as f64, h as f64);
+    // Reduction: index of the highest point per cell, first on ties.
+    let mut best = vec![EMPTY; w * h];
+    let mut best_z = vec![f64::NEG_INFINITY; w * h];
+    for (i, p) in points.iter().enumerate() {
+        if !finite(p) {
             continue;
         }
-        let c = (u.floor() as usize).min(w - 1);
-        let r = (t.floor() as usize).min(h - 1);
-        let cell = &mut cells[r * w + c];
-        if cell.is_none_or(|old| p[2] > old.z) {
-            let v = match params.value {
-                SplatValue::Height => p[2],
-                SplatValue::Depth => -p[2],
-            };
-            *cell = Some(Cell {
-                v,
-                z: p[2],
-                fx: u - c as f64 - 0.5,
-                fy: t - r as f64 - 0.5,
-            });
+        let u = (p[0] - x0) / pw;
+        let t = (y_top - p[1]) / ph;
+        if !((0.0..=wf).contains(&u) && (0.0..=hf).contains(&t)) {
+            continue;
+        }
+        let k = (t as usize).min(h - 1) * w + (u as usize).min(w - 1);
+        if p[2] > best_z[k] {
+            best_z[k] = p[2];
+            best[k] = i as u32;
         }
     }
+    let sign = match params.value {
+        SplatValue::Height => 1.0,
+        SplatValue::Depth => -1.0,
+    };
+    let cell = |k: usize| -> Option<Cell> {
+        let p = points.get(*best.get(k)? as usize)?;
+        let (c, r) = (k % w, k / w);
+        Some(Cell {
+            v: sign * p[2],
+            fx: (p[0] - x0) / pw - c as f64 - 0.5,
+            fy: (y_top - p[1]) / ph - r as f64 - 0.5,
+        })
+    };
     // Values relative to the smallest occupied value keep the sums small.
-    let base = cells
-        .iter()
-        .flatten()
+    let base = (0..w * h)
+        .filter_map(cell)
         .map(|c| c.v)
         .fold(f64::INFINITY, f64::min);
     if !base.is_finite() {
         return Err(Error::params("splat: no point falls inside the grid"));
     }
-    let eps = params.weight_eps;
-    let (num, den, count) = match params.kernel {
+    let sums: Vec<[f64; 2]> = match params.kernel {
         SplatKernel::Box { half } => {
-            let mut s = vec![0.0; w * h];
-            let mut sv = vec![0.0; w * h];
-            let mut occ = vec![0u32; w * h];
-            for (i, c) in cells.iter().enumerate() {
-                if let Some(c) = c {
-                    let wgt = 1.0 / (c.fx * c.fx + c.fy * c.fy + eps);
-                    s[i] = wgt;
-                    sv[i] = wgt * (c.v - base);
-                    occ[i] = 1;
-                }
-            }
-            (
-                boxsum::box_sum(&sv, w, h, half),
-                boxsum::box_sum(&s, w, h, half),
-                boxsum::box_count(&occ, w, h, half),
-            )
+            let pairs: Vec<[f64; 2]> = (0..w * h)
+                .map(|k| match cell(k) {
+                    Some(c) => {
+                        let s = 1.0 / (c.fx * c.fx + c.fy * c.fy + eps);
+                        [s * (c.v - base), s]
+                    }
+                    None => [0.0; 2],
+                })
+                .collect();
+            boxsum::box_sum2(&pairs, w, h, half)
         }
-        SplatKernel::InverseDistance { half } => idw(&cells, w, h, half, eps, base),
+        SplatKernel::InverseDistance { half } => {
+            let cells: Vec<Option<Cell>> = (0..w * h).map(cell).collect();
+            idw(&cells, w, h, half, eps, base)
+        }
     };
-    let mut valid = Vec::with_capacity(w * h);
-    let mut data = Vec::with_capacity(w * h);
+    let (data, valid): (Vec<f32>, Vec<bool>) = sums
+        .par_iter()
+        .map(|&[n, d]| {
+            if d > 0.0 {
+                ((base + n / d) as f32, true)
+            } else {
+                (0.0, false)
+            }
+        })
+        .unzip();
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for ((&n, &d), &k) in num.iter().zip(&den).zip(&count) {
-        let ok = k > 0 && d > 0.0;
-        let v = if ok { base + n / d } else { 0.0 };
-        let vf = v as f32;
+    for (&v, &ok) in data.iter().zip(&valid) {
         if ok {
-            lo = lo.min(f64::from(vf));
-            hi = hi.max(f64::from(vf));
+            lo = lo.min(f64::from(v));
+            hi = hi.max(f64::from(v));
         }
-        valid.push(ok);
-        data.push(vf);
     }
     let scale = if hi > lo {
         (hi - lo) / DEPTH_PNG_SPAN
@@ -331,7 +348,8 @@ pub fn splat(points: &[[f64; 3]], params: &SplatParams) -> Result<DepthMap> {
     })
 }
 
-/// Inverse-distance kernel, gathered per output row (parallel, ordered).
+/// Inverse-distance kernel, gathered per output row (parallel, ordered):
+/// `[sum s*w*(v - base), sum s*w]` per pixel.
 fn idw(
     cells: &[Option<Cell>],
     w: usize,
@@ -339,13 +357,13 @@ fn idw(
     half: usize,
     eps: f64,
     base: f64,
-) -> (Vec<f64>, Vec<f64>, Vec<u32>) {
-    let rows: Vec<Vec<(f64, f64, u32)>> = (0..h)
+) -> Vec<[f64; 2]> {
+    let rows: Vec<Vec<[f64; 2]>> = (0..h)
         .into_par_iter()
         .map(|r| {
             (0..w)
                 .map(|c| {
-                    let (mut n, mut d, mut k) = (0.0, 0.0, 0u32);
+                    let (mut n, mut d) = (0.0, 0.0);
                     for rr in r.saturating_sub(half)..(r + half + 1).min(h) {
                         for cc in c.saturating_sub(half)..(c + half + 1).min(w) {
                             if let Some(cell) = cells[rr * w + cc] {
@@ -355,24 +373,15 @@ fn idw(
                                 let wgt = s / (dx * dx + dy * dy + eps);
                                 n += wgt * (cell.v - base);
                                 d += wgt;
-                                k += 1;
                             }
                         }
                     }
-                    (n, d, k)
+                    [n, d]
                 })
                 .collect()
         })
         .collect();
-    let mut num = Vec::with_capacity(w * h);
-    let mut den = Vec::with_capacity(w * h);
-    let mut cnt = Vec::with_capacity(w * h);
-    for (n, d, k) in rows.into_iter().flatten() {
-        num.push(n);
-        den.push(d);
-        cnt.push(k);
-    }
-    (num, den, cnt)
+    rows.concat()
 }
 
 #[cfg(test)]

@@ -1,8 +1,8 @@
 //! Window sums over row-major `width x height` grids with zero borders.
 //!
-//! - [`box_sum`]: the `(2h+1)^2` box sum in `O(W*H)` whatever `h`, by
-//!   separable prefix sums (rows, then columns) in `f64`, parallel over
-//!   rows with results independent of the thread count.
+//! - [`box_sum2`]: the `(2h+1)^2` box sum of two channels in `O(W*H)`
+//!   whatever `h`, by separable prefix sums (rows, then columns) in `f64`,
+//!   with results independent of the thread count.
 //! - [`box_sum_ordered`]: the same sum by explicit shifted additions, in
 //!   the order of the numpy reference (`dx` ascending along rows, then `dy`
 //!   ascending along columns), bit-identical to it; `O(W*H*h)`.
@@ -15,47 +15,39 @@ use rayon::prelude::*;
 /// Rows per parallel task (fixed, so results never depend on threads).
 const ROWS_PER_TASK: usize = 16;
 
-/// Box sum of half-width `h` (window `(2h+1) x (2h+1)`), zero outside.
-/// `data.len()` must be `width * height`.
-pub(crate) fn box_sum(data: &[f64], width: usize, height: usize, h: usize) -> Vec<f64> {
+/// Box sums of half-width `h` (window `(2h+1) x (2h+1)`, zero outside) of
+/// two interleaved channels at once; `data.len()` must be `width * height`.
+///
+/// One serial pass builds, row by row, the row prefix sums `P` and from
+/// them the column prefix sums `C` of the horizontal window sums
+/// (`C[r+1] = C[r] + P[c+h+1] - P[c-h]`, vectorised over columns); a
+/// parallel pass takes `C[r+h+1] - C[r-h]`. Cost `O(W*H)` for every `h`.
+/// A window holding only zeros gives exactly 0 (prefix differences over a
+/// run of zeros cancel exactly), so "sum > 0" is an exact support test for
+/// non-negative data.
+pub(crate) fn box_sum2(data: &[[f64; 2]], width: usize, height: usize, h: usize) -> Vec<[f64; 2]> {
     debug_assert_eq!(data.len(), width * height);
-    if width == 0 || height == 0 {
+    if width == 0 || height == 0 || data.len() != width * height {
         return Vec::new();
     }
-    // Horizontal pass: per-row prefix sums, window = P[c+h+1] - P[c-h].
-    let mut horiz = vec![0.0; data.len()];
-    horiz
-        .par_chunks_mut(width)
-        .zip(data.par_chunks(width))
-        .for_each_init(
-            || vec![0.0; width + 1],
-            |prefix, (out, row)| {
-                let mut acc = 0.0;
-                prefix[0] = 0.0;
-                for (i, &v) in row.iter().enumerate() {
-                    acc += v;
-                    prefix[i + 1] = acc;
-                }
-                for (c, o) in out.iter_mut().enumerate() {
-                    let hi = (c + h + 1).min(width);
-                    let lo = c.saturating_sub(h);
-                    *o = prefix[hi] - prefix[lo];
-                }
-            },
-        );
-    // Vertical pass: column prefix sums, row by row (vectorised over
-    // columns), then window differences in parallel over rows.
-    let mut prefix = vec![0.0; (height + 1) * width];
-    for r in 0..height {
-        let (done, rest) = prefix.split_at_mut((r + 1) * width);
+    let mut col = vec![[0.0f64; 2]; (height + 1) * width];
+    let mut prefix = vec![[0.0f64; 2]; width + 1];
+    for (r, row) in data.chunks_exact(width).enumerate() {
+        let mut acc = [0.0f64; 2];
+        for (p, v) in prefix[1..].iter_mut().zip(row) {
+            acc = [acc[0] + v[0], acc[1] + v[1]];
+            *p = acc;
+        }
+        let (done, rest) = col.split_at_mut((r + 1) * width);
         let prev = &done[r * width..];
         let cur = &mut rest[..width];
-        let src = &horiz[r * width..(r + 1) * width];
-        for ((c, p), s) in cur.iter_mut().zip(prev).zip(src) {
-            *c = p + s;
+        for (c, (o, p)) in cur.iter_mut().zip(prev).enumerate() {
+            let hi = prefix[(c + h + 1).min(width)];
+            let lo = prefix[c.saturating_sub(h)];
+            *o = [p[0] + (hi[0] - lo[0]), p[1] + (hi[1] - lo[1])];
         }
     }
-    let mut out = vec![0.0; data.len()];
+    let mut out = vec![[0.0f64; 2]; data.len()];
     out.par_chunks_mut(width * ROWS_PER_TASK)
         .enumerate()
         .for_each(|(task, block)| {
@@ -63,45 +55,13 @@ pub(crate) fn box_sum(data: &[f64], width: usize, height: usize, h: usize) -> Ve
                 let r = task * ROWS_PER_TASK + j;
                 let hi = (r + h + 1).min(height);
                 let lo = r.saturating_sub(h);
-                let top = &prefix[lo * width..(lo + 1) * width];
-                let bottom = &prefix[hi * width..(hi + 1) * width];
+                let top = &col[lo * width..(lo + 1) * width];
+                let bottom = &col[hi * width..(hi + 1) * width];
                 for ((o, b), t) in row.iter_mut().zip(bottom).zip(top) {
-                    *o = b - t;
+                    *o = [b[0] - t[0], b[1] - t[1]];
                 }
             }
         });
-    out
-}
-
-/// Integer box count (exact) of the same window, for validity masks.
-pub(crate) fn box_count(data: &[u32], width: usize, height: usize, h: usize) -> Vec<u32> {
-    if width == 0 || height == 0 {
-        return Vec::new();
-    }
-    let mut horiz = vec![0u32; data.len()];
-    for (out, row) in horiz.chunks_mut(width).zip(data.chunks(width)) {
-        let mut prefix = vec![0u32; width + 1];
-        for (i, &v) in row.iter().enumerate() {
-            prefix[i + 1] = prefix[i] + v;
-        }
-        for (c, o) in out.iter_mut().enumerate() {
-            *o = prefix[(c + h + 1).min(width)] - prefix[c.saturating_sub(h)];
-        }
-    }
-    let mut prefix = vec![0u32; (height + 1) * width];
-    for r in 0..height {
-        for c in 0..width {
-            prefix[(r + 1) * width + c] = prefix[r * width + c] + horiz[r * width + c];
-        }
-    }
-    let mut out = vec![0u32; data.len()];
-    for r in 0..height {
-        let hi = (r + h + 1).min(height);
-        let lo = r.saturating_sub(h);
-        for c in 0..width {
-            out[r * width + c] = prefix[hi * width + c] - prefix[lo * width + c];
-        }
-    }
     out
 }
 
@@ -115,11 +75,8 @@ pub(crate) fn box_sum_ordered(data: &[f64], width: usize, height: usize, h: usiz
         .zip(data.par_chunks(width))
         .for_each(|(out, row)| {
             for (c, o) in out.iter_mut().enumerate() {
-                let mut acc = 0.0;
-                for cc in c.saturating_sub(h)..(c + h + 1).min(width) {
-                    acc += row[cc];
-                }
-                *o = acc;
+                let window = &row[c.saturating_sub(h)..(c + h + 1).min(width)];
+                *o = window.iter().fold(0.0, |acc, &v| acc + v);
             }
         });
     let mut out = vec![0.0; data.len()];
@@ -223,20 +180,22 @@ mod tests {
         for (w, hgt) in [(37, 23), (5, 40), (1, 1), (64, 3)] {
             let d = sparse(w, hgt);
             for h in [0, 1, 2, 5, 20, 50] {
-                let a = box_sum(&d, w, hgt, h);
+                let pairs: Vec<[f64; 2]> = d
+                    .iter()
+                    .map(|&v| [v, f64::from(u8::from(v != 0.0))])
+                    .collect();
+                let a = box_sum2(&pairs, w, hgt, h);
                 let b = naive(&d, w, hgt, h);
+                let ones: Vec<f64> = pairs.iter().map(|p| p[1]).collect();
+                let cn = naive(&ones, w, hgt, h);
                 let o = box_sum_ordered(&d, w, hgt, h);
-                for ((x, y), z) in a.iter().zip(&b).zip(&o) {
+                for (((x, y), z), c) in a.iter().zip(&b).zip(&o).zip(&cn) {
                     let tol = 1e-9 * y.abs().max(1.0);
-                    assert!((x - y).abs() <= tol, "{w}x{hgt} h={h}: {x} vs {y}");
+                    assert!((x[0] - y).abs() <= tol, "{w}x{hgt} h={h}: {x:?} vs {y}");
                     assert!((z - y).abs() <= tol);
-                }
-                let ones: Vec<u32> = d.iter().map(|&v| u32::from(v != 0.0)).collect();
-                let cnt = box_count(&ones, w, hgt, h);
-                let ones_f: Vec<f64> = ones.iter().map(|&v| f64::from(v)).collect();
-                let cn = naive(&ones_f, w, hgt, h);
-                for (a, b) in cnt.iter().zip(&cn) {
-                    assert_eq!(f64::from(*a), *b);
+                    // Exact zero where the window is empty.
+                    assert_eq!(x[1] == 0.0, *c == 0.0);
+                    assert_eq!(x[0] == 0.0, *y == 0.0);
                 }
             }
         }
