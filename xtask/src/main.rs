@@ -3,10 +3,13 @@
 //!
 //! * `cargo xtask demo` — the README's first command: generates built-in
 //!   synthetic data and runs `skyloc` on it.
+//! * `cargo xtask build-dataset` — a GTA-UAV-compatible dataset from a
+//!   simulated flight, a flight folder or an OpenDroneMap survey.
 //! * `cargo xtask bench io` — point-cloud reader throughput, side by side
 //!   with the Python/C++ references when available.
 
 mod bench;
+mod dataset;
 
 use anyhow::{Context as _, bail};
 use clap::{Parser, Subcommand};
@@ -28,6 +31,9 @@ enum Task {
         #[arg(long, default_value = "target/skyloc/demo")]
         out: PathBuf,
     },
+    /// Build a dataset: from a simulated procedural flight (default), a
+    /// flight folder (`--flight`) or an OpenDroneMap survey (`--odm`).
+    BuildDataset(dataset::BuildDatasetArgs),
     /// Run benchmarks and print comparison tables.
     #[command(subcommand)]
     Bench(bench::BenchTask),
@@ -38,6 +44,7 @@ fn main() -> anyhow::Result<()> {
     match cli.command {
         Task::Demo { out } => demo(&out),
         Task::Bench(task) => bench::run(task),
+        Task::BuildDataset(args) => dataset::run(&args).map(|_| ()),
     }
 }
 

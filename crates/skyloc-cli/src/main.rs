@@ -3,8 +3,10 @@
 //! Exit codes: 0 success, 1 internal failure, 2 bad input or bad usage (one
 //! line on stderr naming the file and the problem).
 
+mod dataset;
 mod generate;
 mod register;
+mod sim;
 
 use clap::{Parser, Subcommand, ValueEnum};
 use skyloc_core::pointcloud::{self, PcdEncoding, PlyEncoding, Precision, WriteOptions};
@@ -59,6 +61,12 @@ enum Command {
     Register(register::RegisterArgs),
     /// Put two vehicles' maps into one frame and write the merged cloud.
     Merge(register::MergeArgs),
+    /// Simulate scenes and drone flights (procedural or real maps).
+    #[command(subcommand)]
+    Sim(sim::SimCommand),
+    /// Build multimodal geo-localisation datasets (GTA-UAV compatible).
+    #[command(subcommand)]
+    Dataset(dataset::DatasetCommand),
     /// Generate built-in synthetic data (no downloads needed).
     #[command(subcommand)]
     Generate(generate::GenerateCommand),
@@ -109,6 +117,8 @@ fn main() -> ExitCode {
             let bad_input = err.chain().any(|cause| {
                 cause.downcast_ref::<skyloc_core::Error>().is_some()
                     || cause.downcast_ref::<skyloc_icp::Error>().is_some()
+                    || cause.downcast_ref::<skyloc_sim::Error>().is_some()
+                    || cause.downcast_ref::<skyloc_dataset::Error>().is_some()
                     || cause.downcast_ref::<BadInput>().is_some()
             });
             // One line: the context chain joined, innermost cause last.
@@ -161,6 +171,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             eprintln!("wrote {} points to {}", cloud.len(), output.display());
         }
         Command::Generate(cmd) => generate::run(cmd)?,
+        Command::Sim(cmd) => sim::run(cmd)?,
+        Command::Dataset(cmd) => dataset::run(cmd)?,
         Command::Register(args) => register::register_cmd(args)?,
         Command::Merge(args) => register::merge_cmd(args)?,
         Command::BenchRead { file, repeat } => bench_read(&file, repeat)?,

@@ -21,10 +21,10 @@
 pub mod manifest;
 mod run;
 
-pub use manifest::{Counts, InputHash, Manifest, MANIFEST_FILE, WARNINGS_FILE};
+pub use manifest::{Counts, InputHash, MANIFEST_FILE, Manifest, WARNINGS_FILE};
 pub use run::{
-    BuildInput, BuildParams, BuildReport, CloudStage, CrossRule, DepthStage, FootprintChoice, FrameRecord,
-    Progress, SplitChoice, TileStage, build, finish, work,
+    BuildInput, BuildParams, BuildReport, CloudStage, CrossRule, DepthStage, FootprintChoice,
+    FrameRecord, Progress, SplitChoice, TileStage, build, finish, work,
 };
 
 use crate::{Error, Result};

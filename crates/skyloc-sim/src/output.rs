@@ -458,7 +458,11 @@ pub fn write_flight(
             let cp = CloudParams { seed, ..*cp };
             let cloud = visible_cloud(&out, &tf.pose, &k, &cp);
             let rel = format!("{CLOUDS_DIR}/{name}.ply");
-            pointcloud::write(&folder.join(&rel), &cloud, &pointcloud::WriteOptions::default())?;
+            pointcloud::write(
+                &folder.join(&rel),
+                &cloud,
+                &pointcloud::WriteOptions::default(),
+            )?;
             frame.cloud = Some(rel);
         }
         if let Some(lp) = &params.lidar {
@@ -466,10 +470,12 @@ pub fn write_flight(
             let lp = LidarParams { seed, ..lp.clone() };
             let cloud = lidar_scan(scene, &tf.pose, &lp)?;
             let rel = format!("{LIDAR_DIR}/{name}.ply");
-            pointcloud::write(&folder.join(&rel), &cloud, &pointcloud::WriteOptions::default())?;
-            frame
-                .variants
-                .insert("lidar".to_owned(), rel);
+            pointcloud::write(
+                &folder.join(&rel),
+                &cloud,
+                &pointcloud::WriteOptions::default(),
+            )?;
+            frame.variants.insert("lidar".to_owned(), rel);
         }
         for (kind, chain) in &params.variants {
             let dir = format!("{VARIANTS_DIR}/{kind}");

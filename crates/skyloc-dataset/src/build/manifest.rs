@@ -50,8 +50,6 @@ pub struct Counts {
     pub clouds: usize,
     /// Depth maps written.
     pub depth_maps: usize,
-    /// Frames reused from an earlier run (resume).
-    pub frames_reused: usize,
     /// Records per split file name.
     pub splits: BTreeMap<String, usize>,
 }

@@ -124,7 +124,10 @@ fn resolve_scheme(
                 let target = (lo * hi).sqrt();
                 let z = (0..=AUTO_MAX_ZOOM)
                     .min_by(|&a, &b| {
-                        (tile(a) / target).ln().abs().total_cmp(&(tile(b) / target).ln().abs())
+                        (tile(a) / target)
+                            .ln()
+                            .abs()
+                            .total_cmp(&(tile(b) / target).ln().abs())
                     })
                     .unwrap_or(0);
                 zooms.push(z);
@@ -305,6 +308,9 @@ pub struct BuildReport {
     pub counts: Counts,
     /// Warnings of the phase that ran.
     pub warnings: Vec<Warning>,
+    /// Frames reused from an earlier run (resume; not in the manifest, so
+    /// that a resumed build writes the same bytes as a fresh one).
+    pub frames_reused: usize,
 }
 
 /// The state a frame leaves in `.skyloc/frames/<name>.json`.
@@ -344,10 +350,12 @@ impl skyloc_core::elevation::ElevationModel for DsmMosaic {
         self.0.iter().find_map(|d| d.height_at(x, y))
     }
     fn height_range(&self) -> (f64, f64) {
-        self.0.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |acc, d| {
-            let (lo, hi) = d.height_range();
-            (acc.0.min(lo), acc.1.max(hi))
-        })
+        self.0
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |acc, d| {
+                let (lo, hi) = d.height_range();
+                (acc.0.min(lo), acc.1.max(hi))
+            })
     }
     fn resolution(&self) -> f64 {
         self.0
@@ -358,7 +366,9 @@ impl skyloc_core::elevation::ElevationModel for DsmMosaic {
 }
 
 fn state_path(out: &Path, name: &str) -> PathBuf {
-    out.join(STATE_DIR).join(FRAMES_SUBDIR).join(format!("{name}.json"))
+    out.join(STATE_DIR)
+        .join(FRAMES_SUBDIR)
+        .join(format!("{name}.json"))
 }
 
 fn tile_index_path(out: &Path) -> PathBuf {
@@ -408,7 +418,13 @@ fn open_map(input: &BuildInput) -> Result<(crate::tiles::MapSource, Vec<PathBuf>
             "the flight has no ortho map (map.ortho is empty); satellite tiles need one",
         ));
     }
-    let paths: Vec<PathBuf> = input.flight.map.ortho.iter().map(|r| input.path(r)).collect();
+    let paths: Vec<PathBuf> = input
+        .flight
+        .map
+        .ortho
+        .iter()
+        .map(|r| input.path(r))
+        .collect();
     let rasters = paths
         .iter()
         .map(skyloc_core::raster::read_u8)
@@ -466,7 +482,6 @@ pub fn work(
         ..Counts::default()
     };
 
-
     let dsm = if input.flight.map.dsm.is_empty() {
         None
     } else {
@@ -492,7 +507,9 @@ pub fn work(
             })?;
             (hag > 0.0).then(|| nominal_side(&k, hag))
         })
-        .fold((f64::INFINITY, 0.0f64), |(lo, hi), s| (lo.min(s), hi.max(s)));
+        .fold((f64::INFINITY, 0.0f64), |(lo, hi), s| {
+            (lo.min(s), hi.max(s))
+        });
     if !sides.0.is_finite() {
         return Err(Error::input(
             manifest_path,
@@ -507,12 +524,8 @@ pub fn work(
             total: 1,
         });
         let scheme = resolve_scheme(&map, &params.tiles.scheme, sides);
-        let index = crate::tiles::cut_tiles(
-            &map,
-            &scheme,
-            &params.tiles.params,
-            &out.join(SATELLITE),
-        )?;
+        let index =
+            crate::tiles::cut_tiles(&map, &scheme, &params.tiles.params, &out.join(SATELLITE))?;
         for t in &index.tiles {
             *counts.tiles_per_zoom.entry(t.zoom).or_insert(0) += 1;
         }
@@ -574,10 +587,11 @@ pub fn work(
         })
         .collect::<Result<Vec<_>>>()?;
     let mut warnings = Vec::new();
+    let mut frames_reused = 0;
     for (state, reused) in &states {
         match state {
             FrameState::Done(r) => {
-                counts.frames_reused += usize::from(*reused);
+                frames_reused += usize::from(*reused);
                 counts.clouds += usize::from(r.lidar.is_some());
                 counts.depth_maps += usize::from(r.depth.is_some());
                 warnings.extend(r.warnings.iter().cloned());
@@ -593,6 +607,7 @@ pub fn work(
         manifest: None,
         counts,
         warnings,
+        frames_reused,
     })
 }
 
@@ -636,8 +651,12 @@ fn process_frame(ctx: &Context<'_>, i: usize) -> Result<(FrameState, bool)> {
 
 fn outputs_exist(out: &Path, r: &FrameRecord) -> bool {
     out.join(DRONE_IMAGES).join(&r.image).is_file()
-        && r.lidar.as_ref().is_none_or(|f| out.join(DRONE_LIDAR).join(f).is_file())
-        && r.depth.as_ref().is_none_or(|f| out.join(DRONE_DEPTH).join(f).is_file())
+        && r.lidar
+            .as_ref()
+            .is_none_or(|f| out.join(DRONE_LIDAR).join(f).is_file())
+        && r.depth
+            .as_ref()
+            .is_none_or(|f| out.join(DRONE_DEPTH).join(f).is_file())
 }
 
 type FrameFailure = (&'static str, String);
@@ -656,12 +675,18 @@ fn frame_outputs(
         .intrinsics(frame)
         .map_err(|e| ("input", format!("camera: {e}")))?;
     let image_path = ctx.input.path(&frame.image);
-    let bytes = skyloc_core::fsutil::read_file(&image_path).map_err(|e| ("input", e.to_string()))?;
+    let bytes =
+        skyloc_core::fsutil::read_file(&image_path).map_err(|e| ("input", e.to_string()))?;
     let dims = image::ImageReader::new(std::io::Cursor::new(&bytes))
         .with_guessed_format()
         .map_err(|e| ("input", format!("{}: {e}", image_path.display())))?
         .into_dimensions()
-        .map_err(|e| ("input", format!("{}: not a readable image: {e}", image_path.display())))?;
+        .map_err(|e| {
+            (
+                "input",
+                format!("{}: not a readable image: {e}", image_path.display()),
+            )
+        })?;
     if dims != (k.width, k.height) {
         return Err((
             "input",
@@ -684,15 +709,19 @@ fn frame_outputs(
     let hag = frame
         .height_above_ground
         .or(ground_under.map(|g| center[2] - g))
-        .ok_or(("footprint", "no height above ground and no DSM under the camera".to_owned()))?;
+        .ok_or((
+            "footprint",
+            "no height above ground and no DSM under the camera".to_owned(),
+        ))?;
     if !(hag > 0.0) {
-        return Err(("footprint", format!("camera {hag:.2} m above ground (below or on it)")));
+        return Err((
+            "footprint",
+            format!("camera {hag:.2} m above ground (below or on it)"),
+        ));
     }
-    let angles = skyloc_core::pose::EulerConvention::from_pose(
-        skyloc_core::pose::EulerKind::GtaUav,
-        &pose,
-    )
-    .angles();
+    let angles =
+        skyloc_core::pose::EulerConvention::from_pose(skyloc_core::pose::EulerKind::GtaUav, &pose)
+            .angles();
     let mut warnings = Vec::new();
     let plane = crate::footprint::GroundModel::Plane(center[2] - hag);
     let footprint = match params.footprint {
@@ -817,11 +846,7 @@ pub fn build(
 ) -> Result<BuildReport> {
     let worked = work(input, out, params, Shard::ALL, progress)?;
     let mut report = finish(input, out, progress)?;
-    report.counts.frames_reused = worked.counts.frames_reused;
-    if let Some(m) = report.manifest.as_mut() {
-        m.counts.frames_reused = worked.counts.frames_reused;
-        write_json(&out.join(MANIFEST_FILE), m)?;
-    }
+    report.frames_reused = worked.frames_reused;
     Ok(report)
 }
 
@@ -966,11 +991,16 @@ pub fn finish(
             if list.is_empty() {
                 return Err(Error::input(
                     out,
-                    format!("the split {file} would be empty ({} records)", records.len()),
+                    format!(
+                        "the split {file} would be empty ({} records)",
+                        records.len()
+                    ),
                 ));
             }
-            let chosen: Vec<crate::gta::PairRecord> =
-                list.iter().filter_map(|&j| records.get(j).cloned()).collect();
+            let chosen: Vec<crate::gta::PairRecord> = list
+                .iter()
+                .filter_map(|&j| records.get(j).cloned())
+                .collect();
             crate::gta::write_pairs(&out.join(&file), &chosen)?;
             counts.splits.insert(file.clone(), chosen.len());
             outputs.push(file);
@@ -1012,6 +1042,7 @@ pub fn finish(
         manifest: Some(manifest),
         counts,
         warnings,
+        frames_reused: 0,
     })
 }
 

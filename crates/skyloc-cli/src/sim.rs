@@ -1,0 +1,237 @@
+//! `skyloc sim`: procedural or real scenes, simulated flights.
+
+use clap::{Args, Subcommand, ValueEnum};
+use skyloc_sim::output::{FlightParams, MapExportParams, export_map, write_flight};
+use skyloc_sim::procedural::{ProceduralParams, ProceduralScene};
+use skyloc_sim::real::{RealElevation, RealScene, RealSceneParams};
+use skyloc_sim::scene::Scene;
+use std::path::PathBuf;
+
+#[derive(Debug, Subcommand)]
+pub enum SimCommand {
+    /// Write a scene's map (ortho, DSM, labels as GeoTIFF mosaics) and its
+    /// parameters to a folder.
+    Scene {
+        #[command(flatten)]
+        scene: SceneArgs,
+        /// Output folder.
+        #[arg(short, long)]
+        output: PathBuf,
+    },
+    /// Render a flight over a scene into a flight folder (images, depth,
+    /// labels, clouds, night variants, captions, priors, map).
+    Flight(FlightArgs),
+}
+
+/// Which scene: procedural (default) or a real ortho + elevation.
+#[derive(Debug, Args)]
+pub struct SceneArgs {
+    /// Seed of the procedural scene.
+    #[arg(long, default_value_t = 7)]
+    seed: u64,
+    /// Procedural scene size, metres (square).
+    #[arg(long, default_value_t = 3000.0)]
+    size: f64,
+    /// Procedural scene ground sample distance, metres per pixel.
+    #[arg(long, default_value_t = 0.5)]
+    gsd: f64,
+    /// A real ortho raster (GeoTIFF, or JPEG/PNG with a world file);
+    /// repeat for a mosaic. Switches to a real scene.
+    #[arg(long)]
+    ortho: Vec<PathBuf>,
+    /// DSM raster(s) for the real scene.
+    #[arg(long)]
+    dsm: Vec<PathBuf>,
+    /// A point cloud gridded to the DSM of the real scene.
+    #[arg(long)]
+    cloud: Option<PathBuf>,
+    /// Cell of the cloud's DSM, metres.
+    #[arg(long, default_value_t = 2.0)]
+    cloud_cell: f64,
+    /// The real scene's CRS as a WKT file, when its rasters do not state it
+    /// (e.g. a JPEG + world file without .prj).
+    #[arg(long)]
+    crs_wkt: Option<PathBuf>,
+    /// The real scene's CRS as an EPSG code.
+    #[arg(long, conflicts_with = "crs_wkt")]
+    epsg: Option<u32>,
+}
+
+impl SceneArgs {
+    fn open(&self) -> anyhow::Result<(Box<dyn Scene>, serde_json::Value)> {
+        if self.ortho.is_empty() {
+            let params = ProceduralParams {
+                seed: self.seed,
+                size_m: [self.size, self.size],
+                gsd: self.gsd,
+                ..ProceduralParams::default()
+            };
+            let record = serde_json::json!({"procedural": &params});
+            return Ok((Box::new(ProceduralScene::new(params)?), record));
+        }
+        let elevation = if let Some(cloud) = &self.cloud {
+            RealElevation::Cloud {
+                path: cloud.clone(),
+                cell_m: self.cloud_cell,
+            }
+        } else if !self.dsm.is_empty() {
+            RealElevation::Dsm(self.dsm.clone())
+        } else {
+            return Err(crate::BadInput(
+                "a real scene needs --dsm or --cloud for its elevation".into(),
+            )
+            .into());
+        };
+        let crs = match (&self.crs_wkt, self.epsg) {
+            (Some(path), _) => Some(skyloc_core::crs::Crs::from_wkt(
+                skyloc_core::fsutil::read_text(path)?,
+            )),
+            (None, Some(code)) => Some(skyloc_core::crs::Crs::from_epsg(code)),
+            (None, None) => None,
+        };
+        let params = RealSceneParams {
+            ortho: self.ortho.clone(),
+            elevation,
+            crs,
+            ..RealSceneParams::default()
+        };
+        let record = serde_json::json!({
+            "real": {
+                "ortho": self.ortho,
+                "dsm": self.dsm,
+                "cloud": self.cloud,
+                "cloud_cell_m": self.cloud_cell,
+            }
+        });
+        Ok((Box::new(RealScene::open(&params)?), record))
+    }
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum TrajectoryArg {
+    /// GTA-UAV-like random sampling (altitude 100-600 m, pitch around nadir).
+    Random,
+    /// Lawn-mower survey over the scene.
+    Survey,
+}
+
+#[derive(Debug, Args)]
+pub struct FlightArgs {
+    #[command(flatten)]
+    scene: SceneArgs,
+    /// Output flight folder.
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Trajectory kind.
+    #[arg(long, value_enum, default_value_t = TrajectoryArg::Random)]
+    trajectory: TrajectoryArg,
+    /// Frames (random sampling).
+    #[arg(long, default_value_t = 50)]
+    frames: usize,
+    /// Survey altitude above ground, metres.
+    #[arg(long, default_value_t = 120.0)]
+    altitude: f64,
+    /// Lowest altitude above ground of random views, metres (GTA-UAV: 100).
+    #[arg(long, default_value_t = 100.0)]
+    min_altitude: f64,
+    /// Highest altitude above ground of random views, metres (GTA-UAV: 600;
+    /// footprints must fit in the scene, so the default scene uses less).
+    #[arg(long, default_value_t = 300.0)]
+    max_altitude: f64,
+    /// Image width and height, pixels.
+    #[arg(long, num_args = 2, default_values_t = [512u32, 384])]
+    size_px: Vec<u32>,
+    /// Horizontal field of view, degrees.
+    #[arg(long, default_value_t = 60.0)]
+    hfov: f64,
+    /// Also simulate a LiDAR scan per frame.
+    #[arg(long)]
+    lidar: bool,
+    /// Seed of the flight (trajectory, noise, degradations).
+    #[arg(long, default_value_t = 1)]
+    flight_seed: u64,
+}
+
+pub fn run(cmd: SimCommand) -> anyhow::Result<()> {
+    match cmd {
+        SimCommand::Scene { scene, output } => {
+            let (scene, record) = scene.open()?;
+            let files = export_map(scene.as_ref(), &output, &MapExportParams::default())?;
+            let mut text = serde_json::to_string_pretty(&serde_json::json!({
+                "scene": record,
+                "gsd": files.gsd,
+                "size_px": [files.size_px.0, files.size_px.1],
+                "ortho": files.ortho,
+                "dsm": files.dsm,
+                "labels": files.labels,
+            }))?;
+            text.push('\n');
+            skyloc_core::fsutil::write_bytes_atomic(&output.join("scene.json"), text.as_bytes())?;
+            eprintln!(
+                "wrote a {} x {} px map ({} tiles) to {}",
+                files.size_px.0,
+                files.size_px.1,
+                files.ortho.len(),
+                output.display()
+            );
+        }
+        SimCommand::Flight(args) => flight(args)?,
+    }
+    Ok(())
+}
+
+fn flight(args: FlightArgs) -> anyhow::Result<()> {
+    let (scene, scene_record) = args.scene.open()?;
+    let [w, h] = [
+        args.size_px.first().copied().unwrap_or(512),
+        args.size_px.get(1).copied().unwrap_or(384),
+    ];
+    let mut params = FlightParams::standard()?;
+    params.camera = skyloc_core::camera::Intrinsics::from_fov(w, h, args.hfov)?;
+    params.seed = args.flight_seed;
+    if args.lidar {
+        params.lidar = Some(skyloc_sim::lidar::LidarParams::default());
+    }
+    let (trajectory, traj_record) = match args.trajectory {
+        TrajectoryArg::Random => {
+            let p = skyloc_sim::trajectory::RandomViewParams {
+                n_frames: args.frames,
+                altitude_agl_range: [args.min_altitude, args.max_altitude],
+                seed: args.flight_seed,
+                ..skyloc_sim::trajectory::RandomViewParams::default()
+            };
+            let t = skyloc_sim::trajectory::random_views(scene.as_ref(), &params.camera, &p)?;
+            (t, serde_json::json!({"random": p}))
+        }
+        TrajectoryArg::Survey => {
+            let p = skyloc_sim::trajectory::LawnMowerParams {
+                altitude: skyloc_sim::trajectory::AltitudeMode::Agl(args.altitude),
+                ..skyloc_sim::trajectory::LawnMowerParams::default()
+            };
+            let t = skyloc_sim::trajectory::lawn_mower(scene.as_ref(), &params.camera, &p)?;
+            (t, serde_json::json!({"survey": p}))
+        }
+    };
+    let total = trajectory.frames.len();
+    let bar = indicatif::ProgressBar::new(total as u64);
+    let progress = |done: usize, _total: usize| bar.set_position(done as u64);
+    let summary = write_flight(
+        scene.as_ref(),
+        &trajectory,
+        &params,
+        &args.output,
+        serde_json::json!({"scene": scene_record, "trajectory": traj_record}),
+        &progress,
+    )?;
+    bar.finish();
+    eprintln!(
+        "wrote {} frames ({} skipped) to {}",
+        summary.flight.frames.len(),
+        summary.skipped.len(),
+        args.output.display()
+    );
+    for (frame, reason) in summary.skipped.iter().take(5) {
+        eprintln!("  skipped {frame}: {reason}");
+    }
+    Ok(())
+}
