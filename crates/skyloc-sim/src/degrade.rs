@@ -112,10 +112,17 @@ fn decode_lut() -> [f64; 256] {
     lut
 }
 
+/// Resolution of the quantiser's starting table (a power of two, so that
+/// `i / QUANT_TABLE` and `floor(lin * QUANT_TABLE)` are exact).
+const QUANT_TABLE: usize = 4096;
+
 /// Quantiser from linear values to 8-bit codes of a monotone transfer.
 struct Quantiser {
     /// `bounds[k]` = linear value whose encoding is `(k + 0.5) / 255`.
     bounds: [f64; 255],
+    /// `start[i]` = the code of the linear value `i / QUANT_TABLE`, a lower
+    /// bound of the code of every value in `[i, i + 1) / QUANT_TABLE`.
+    start: Vec<u8>,
 }
 
 impl Quantiser {
@@ -129,12 +136,40 @@ impl Quantiser {
                 Some(g) => c.powf(g),
             };
         }
-        Self { bounds }
+        let start = (0..=QUANT_TABLE)
+            .map(|i| {
+                let lin = i as f64 / QUANT_TABLE as f64;
+                bounds.partition_point(|&b| b <= lin) as u8
+            })
+            .collect();
+        Self { bounds, start }
     }
 
-    /// `round(255 encode(lin))`, clamped (NaN gives 0).
+    /// `round(255 encode(lin))`, clamped (NaN gives 0): the exact count of
+    /// boundaries `<= lin`, found from the table's lower bound by a short
+    /// linear scan.
     #[inline]
     fn quantise(&self, lin: f64) -> u8 {
+        if lin.is_nan() || lin <= 0.0 {
+            return self.bounds.partition_point(|&b| b <= lin.max(0.0)) as u8;
+        }
+        if lin >= 1.0 {
+            return self.bounds.partition_point(|&b| b <= lin) as u8;
+        }
+        let i = (lin * QUANT_TABLE as f64) as usize;
+        let mut code = self.start.get(i).copied().unwrap_or(0);
+        while let Some(&b) = self.bounds.get(usize::from(code)) {
+            if b > lin {
+                break;
+            }
+            code += 1;
+        }
+        code
+    }
+
+    /// The reference: binary search over the boundaries.
+    #[cfg(test)]
+    fn quantise_reference(&self, lin: f64) -> u8 {
         self.bounds.partition_point(|&b| b <= lin) as u8
     }
 }

@@ -35,6 +35,27 @@ fn srgb_round_trip_and_quantiser() {
     assert_eq!(q.quantise(0.5), (linear_to_srgb(0.5) * 255.0).round() as u8);
     let g = Quantiser::new(Some(2.0));
     assert_eq!(g.quantise(0.25), 128);
+    // The table-accelerated quantiser equals the binary search everywhere,
+    // including on the boundaries themselves.
+    let mut rng = SplitMix64::new(1);
+    for q in [
+        Quantiser::new(None),
+        Quantiser::new(Some(1.0)),
+        Quantiser::new(Some(8.0)),
+    ] {
+        let mut xs: Vec<f64> = (0..20_000).map(|_| rng.uniform() * 1.1 - 0.05).collect();
+        xs.extend(q.bounds.iter().flat_map(|&b| {
+            [
+                b,
+                f64::from_bits(b.to_bits() - 1),
+                f64::from_bits(b.to_bits() + 1),
+            ]
+        }));
+        xs.extend([0.0, 1.0, 1e-300, 0.999_999_999]);
+        for x in xs {
+            assert_eq!(q.quantise(x), q.quantise_reference(x), "{x}");
+        }
+    }
 }
 
 #[test]
