@@ -42,7 +42,7 @@
 //!
 //! The random numbers come from one SplitMix64 stream seeded by `seed`,
 //! drawn per frame in the order: bias x, y, z, white x, y, z, yaw, roll,
-//! pitch (normals by Box-Muller).
+//! pitch (normals by Marsaglia's polar method, both values of a pair used).
 
 use crate::degrade::rng::SplitMix64;
 use crate::scene::Scene;
