@@ -94,6 +94,9 @@ pub fn skyloc(bin: &Path, args: &[&str]) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Frames of the demo's simulated flight.
+const DEMO_FRAMES: &str = "40";
+
 fn demo(out: &Path) -> anyhow::Result<()> {
     let bin = build_skyloc()?;
     let out = if out.is_absolute() {
@@ -117,6 +120,20 @@ fn demo(out: &Path) -> anyhow::Result<()> {
     let dsm_s = dsm.to_string_lossy();
     skyloc(&bin, &["generate", "dsm", "-o", &dsm_s])?;
     skyloc(&bin, &["info", &dsm_s])?;
+    // A procedural scene, a simulated day/night flight over it, and a
+    // GTA-UAV-compatible dataset built from that flight.
+    let flight = out.join("flight");
+    let flight_s = flight.to_string_lossy();
+    skyloc(
+        &bin,
+        &["sim", "flight", "-o", &flight_s, "--frames", DEMO_FRAMES],
+    )?;
+    let dataset = out.join("dataset");
+    let dataset_s = dataset.to_string_lossy();
+    skyloc(
+        &bin,
+        &["dataset", "build", &flight_s, "-o", &dataset_s, "--quiet"],
+    )?;
     eprintln!("demo outputs are in {}", out.display());
     Ok(())
 }
