@@ -558,9 +558,10 @@ fn rasterise(win: &SceneWindow, cam: &Camera, params: &RenderParams) -> Result<V
                 let p = cam.world_to_camera([x, y, f64::from(z)]);
                 let ok = z.is_finite() && p[2] >= near;
                 verts.push(if ok {
+                    let iz = 1.0 / p[2];
                     Vert {
-                        u: cam.k.fx * p[0] / p[2] + cam.k.cx,
-                        v: cam.k.fy * p[1] / p[2] + cam.k.cy,
+                        u: cam.k.fx * p[0] * iz + cam.k.cx,
+                        v: cam.k.fy * p[1] * iz + cam.k.cy,
                         z: p[2],
                     }
                 } else {
@@ -621,11 +622,29 @@ fn quad_may_cover_a_pixel(v: [&Vert; 4], fw: f64, fh: f64) -> bool {
         lo = [lo[0].min(p.u), lo[1].min(p.v)];
         hi = [hi[0].max(p.u), hi[1].max(p.v)];
     }
-    let c0 = (lo[0] - 0.5).ceil().max(0.0);
-    let c1 = (hi[0] - 0.5).floor().min(fw - 1.0);
-    let r0 = (lo[1] - 0.5).ceil().max(0.0);
-    let r1 = (hi[1] - 0.5).floor().min(fh - 1.0);
+    let (c0, c1) = centre_range(lo[0], hi[0], fw);
+    let (r0, r1) = centre_range(lo[1], hi[1], fh);
     c0 <= c1 && r0 <= r1
+}
+
+/// Floor without a libm call (x86-64 baseline has no SSE4.1 `roundsd`);
+/// saturates far outside the `i64` range, which callers clamp anyway.
+#[inline]
+fn fast_floor(x: f64) -> i64 {
+    let t = x as i64;
+    if (t as f64) > x { t - 1 } else { t }
+}
+
+/// Indices `i` of the pixel centres `i + 0.5` inside `[lo, hi]`, clamped to
+/// `[0, size - 1]` (empty when the first exceeds the second).
+#[inline]
+fn centre_range(lo: f64, hi: f64, size: f64) -> (i64, i64) {
+    let lo = lo.max(-1.0);
+    let hi = hi.min(size + 1.0);
+    // ceil(lo - 0.5) = -floor(0.5 - lo).
+    let first = (-fast_floor(0.5 - lo)).max(0);
+    let last = fast_floor(hi - 0.5).min(size as i64 - 1);
+    (first, last)
 }
 
 /// Rasterises one triangle at the pixel centres into the z-buffer.
@@ -650,10 +669,8 @@ fn raster_triangle(
     let vmin = a.v.min(b.v).min(c.v);
     let vmax = a.v.max(b.v).max(c.v);
     // Pixel centres (px + 0.5) inside [umin, umax].
-    let cmin = (umin - 0.5).ceil().max(0.0);
-    let cmax = (umax - 0.5).floor().min(fw - 1.0);
-    let rmin = (vmin - 0.5).ceil().max(0.0);
-    let rmax = (vmax - 0.5).floor().min(fh - 1.0);
+    let (cmin, cmax) = centre_range(umin, umax, fw);
+    let (rmin, rmax) = centre_range(vmin, vmax, fh);
     if !(cmin <= cmax && rmin <= rmax) {
         return;
     }
