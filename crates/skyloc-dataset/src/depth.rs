@@ -222,16 +222,21 @@ struct Cell {
     fy: f64,
 }
 
-/// "No point" in the per-cell winner index.
-const EMPTY: u32 = u32::MAX;
+/// The highest point of a cell so far (`z = -inf`: none).
+#[derive(Clone, Copy)]
+struct Rec {
+    z: f64,
+    fx: f64,
+    fy: f64,
+}
 
 /// Our top-down splat (see the module docs). Errors on an empty cloud,
 /// a zero or oversized grid, or bad bounds; points outside the grid and
 /// non-finite points are ignored. Deterministic and independent of the
 /// thread count.
 ///
-/// Cost: one pass over the points (the per-cell reduction keeps the index
-/// of the highest point), then `O(W*H)` for [`SplatKernel::Box`] whatever
+/// Cost: one pass over the points (the per-cell reduction keeps the
+/// highest point and its offsets), then `O(W*H)` for [`SplatKernel::Box`] whatever
 /// its size (two-channel separable prefix sums), `O(W*H*K^2)` for
 /// [`SplatKernel::InverseDistance`]. A pixel is valid when its window
 /// holds an occupied cell, tested exactly as "weight sum > 0".
@@ -245,23 +250,23 @@ pub fn splat(points: &[[f64; 3]], params: &SplatParams) -> Result<DepthMap> {
             "splat: weight_eps {eps} must be positive"
         )));
     }
-    if points.len() >= EMPTY as usize {
-        return Err(Error::params(format!(
-            "splat: {} points exceed the limit of {}",
-            points.len(),
-            EMPTY - 1
-        )));
-    }
     let finite = |p: &[f64; 3]| p.iter().all(|v| v.is_finite());
     if !points.iter().any(finite) {
         return Err(Error::params("splat: no finite point"));
     }
     let (x0, y_top, pw, ph) = grid_bounds(points, params)?;
     let (wf, hf) = (w as f64, h as f64);
-    // Reduction: index of the highest point per cell, first on ties.
-    let mut best = vec![EMPTY; w * h];
-    let mut best_z = vec![f64::NEG_INFINITY; w * h];
-    for (i, p) in points.iter().enumerate() {
+    // Reduction: the highest point per cell (first on ties), stored with
+    // its sub-pixel offsets so that later passes are sequential scans.
+    let mut recs = vec![
+        Rec {
+            z: f64::NEG_INFINITY,
+            fx: 0.0,
+            fy: 0.0
+        };
+        w * h
+    ];
+    for p in points {
         if !finite(p) {
             continue;
         }
@@ -270,10 +275,14 @@ pub fn splat(points: &[[f64; 3]], params: &SplatParams) -> Result<DepthMap> {
         if !((0.0..=wf).contains(&u) && (0.0..=hf).contains(&t)) {
             continue;
         }
-        let k = (t as usize).min(h - 1) * w + (u as usize).min(w - 1);
-        if p[2] > best_z[k] {
-            best_z[k] = p[2];
-            best[k] = i as u32;
+        let (c, r) = ((u as usize).min(w - 1), (t as usize).min(h - 1));
+        let rec = &mut recs[r * w + c];
+        if p[2] > rec.z {
+            *rec = Rec {
+                z: p[2],
+                fx: u - c as f64 - 0.5,
+                fy: t - r as f64 - 0.5,
+            };
         }
     }
     let sign = match params.value {
@@ -281,12 +290,11 @@ pub fn splat(points: &[[f64; 3]], params: &SplatParams) -> Result<DepthMap> {
         SplatValue::Depth => -1.0,
     };
     let cell = |k: usize| -> Option<Cell> {
-        let p = points.get(*best.get(k)? as usize)?;
-        let (c, r) = (k % w, k / w);
-        Some(Cell {
-            v: sign * p[2],
-            fx: (p[0] - x0) / pw - c as f64 - 0.5,
-            fy: (y_top - p[1]) / ph - r as f64 - 0.5,
+        let rec = recs.get(k)?;
+        (rec.z > f64::NEG_INFINITY).then(|| Cell {
+            v: sign * rec.z,
+            fx: rec.fx,
+            fy: rec.fy,
         })
     };
     // Values relative to the smallest occupied value keep the sums small.
