@@ -169,12 +169,14 @@ def main():
     if a.repeat > 1:
         run()  # warm-up
     t0 = time.perf_counter()
+    c0 = time.process_time()
     for _ in range(a.repeat):
         out = run()
     ms = (time.perf_counter() - t0) * 1e3 / a.repeat
+    cpu_ms = (time.process_time() - c0) * 1e3 / a.repeat
     if a.out:
         out.astype("<u2" if out.dtype == np.uint16 else "u1").tofile(a.out)
-    print(json.dumps({"variant": a.variant, "impl": a.impl, "ms_per_frame": ms,
+    print(json.dumps({"variant": a.variant, "impl": a.impl, "ms_per_frame": ms, "cpu_ms_per_frame": cpu_ms,
                       "n_points": int(pts.shape[0]), "width": w, "height": h,
                       "half": half, "numpy": np.__version__}))
 

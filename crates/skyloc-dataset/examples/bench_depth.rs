@@ -53,18 +53,34 @@ fn synthetic_cloud(n: usize) -> Vec<[f64; 3]> {
         .collect()
 }
 
-fn time_ms<T>(repeat: usize, mut f: impl FnMut() -> Res<T>) -> Res<(f64, T)> {
+/// CPU time of this process (all threads) in ns, from
+/// `/proc/self/task/*/schedstat`; 0 where unavailable. On a shared,
+/// loaded machine CPU time is a steadier measure than wall time.
+fn cpu_ns() -> u64 {
+    let Ok(dir) = std::fs::read_dir("/proc/self/task") else {
+        return 0;
+    };
+    dir.flatten()
+        .filter_map(|e| std::fs::read_to_string(e.path().join("schedstat")).ok())
+        .filter_map(|s| s.split_whitespace().next()?.parse::<u64>().ok())
+        .sum()
+}
+
+/// `(best wall ms, mean CPU ms, output)` over `repeat` calls after a warm-up.
+fn time_ms<T>(repeat: usize, mut f: impl FnMut() -> Res<T>) -> Res<(f64, f64, T)> {
     let mut out = f()?; // warm-up
     let mut best = f64::INFINITY;
+    let c0 = cpu_ns();
     for _ in 0..repeat {
         let t = Instant::now();
         out = f()?;
         best = best.min(t.elapsed().as_secs_f64() * 1e3);
     }
-    Ok((best, out))
+    let cpu = (cpu_ns().saturating_sub(c0)) as f64 / 1e6 / repeat.max(1) as f64;
+    Ok((best, cpu, out))
 }
 
-fn python_ms(python: &str, script: &Path, args: &[String]) -> Res<f64> {
+fn python_ms(python: &str, script: &Path, args: &[String]) -> Res<(f64, f64)> {
     let out = Command::new(python).arg(script).args(args).output()?;
     if !out.status.success() {
         return Err(format!(
@@ -76,9 +92,10 @@ fn python_ms(python: &str, script: &Path, args: &[String]) -> Res<f64> {
     let text = String::from_utf8_lossy(&out.stdout);
     let line = text.lines().last().ok_or("python printed nothing")?;
     let v: serde_json::Value = serde_json::from_str(line)?;
-    v["ms_per_frame"]
-        .as_f64()
-        .ok_or_else(|| "no ms_per_frame in python output".into())
+    match (v["ms_per_frame"].as_f64(), v["cpu_ms_per_frame"].as_f64()) {
+        (Some(w), Some(c)) => Ok((w, c)),
+        _ => Err("no ms_per_frame in python output".into()),
+    }
 }
 
 fn diff_u16(a: &[u16], raw: &[u8]) -> (usize, i64) {
@@ -163,10 +180,10 @@ fn main() -> Res<()> {
     };
 
     println!(
-        "\n{:>4} | {:>12} | {:>14} | {:>16} | {:>9}",
-        "K", "ours box ms", "rust gta ms", "numpy gta ms", "speed-up"
+        "\n(wall = best of the repeats; cpu = mean CPU time per frame)\n{:>4} | {:>17} | {:>17} | {:>17} | {:>13}",
+        "K", "ours wall/cpu ms", "rust gta wall/cpu", "numpy gta wall/cpu", "speed-up cpu"
     );
-    println!("{}", "-".repeat(70));
+    println!("{}", "-".repeat(80));
     for half in HALVES {
         let k = 2 * half + 1;
         let ours = SplatParams {
@@ -176,14 +193,14 @@ fn main() -> Res<()> {
             kernel: SplatKernel::Box { half },
             ..SplatParams::default()
         };
-        let (t_ours, _) = time_ms(repeat, || Ok(splat(&pts, &ours)?))?;
+        let (t_ours, c_ours, _) = time_ms(repeat, || Ok(splat(&pts, &ours)?))?;
         let gta = GtaSplatParams {
             width: GRID_W,
             height: GRID_H,
             half_kernel: half,
             ..GtaSplatParams::default()
         };
-        let (t_gta, img) = time_ms(repeat, || Ok(gta_splat(&pts, &gta)?))?;
+        let (t_gta, c_gta, img) = time_ms(repeat, || Ok(gta_splat(&pts, &gta)?))?;
         let py = match &python {
             Some(py) => {
                 let out = tmp.path().join(format!("gta_{half}.raw"));
@@ -195,11 +212,14 @@ fn main() -> Res<()> {
             None => None,
         };
         match py {
-            Some((ms, n, m)) => println!(
-                "{k:>4} | {t_ours:>12.2} | {t_gta:>14.2} | {ms:>16.1} | {:>8.0}x   (rust gta vs numpy: {n} px differ, max {m})",
-                ms / t_ours
+            Some(((ms, cms), n, m)) => println!(
+                "{k:>4} | {t_ours:>8.2}/{c_ours:>8.2} | {t_gta:>8.2}/{c_gta:>8.2} | {ms:>8.1}/{cms:>8.1} | {:>12.0}x   (rust gta vs numpy: {n} px differ, max {m})",
+                cms / c_ours
             ),
-            None => println!("{k:>4} | {t_ours:>12.2} | {t_gta:>14.2} | {:>16} |", "-"),
+            None => println!(
+                "{k:>4} | {t_ours:>8.2}/{c_ours:>8.2} | {t_gta:>8.2}/{c_gta:>8.2} | {:>17} |",
+                "-"
+            ),
         }
     }
 
@@ -216,22 +236,22 @@ fn main() -> Res<()> {
         height: GRID_H,
         ..VislocSplatParams::default()
     };
-    let (t_vis, vimg) = time_ms(repeat, || Ok(visloc_splat(&pts, VISLOC_YAW_DEG, &vis)?))?;
-    println!("\nrust visloc (13 x 13) ms: {t_vis:.2}");
+    let (t_vis, c_vis, vimg) = time_ms(repeat, || Ok(visloc_splat(&pts, VISLOC_YAW_DEG, &vis)?))?;
+    println!("\nrust visloc (13 x 13) wall/cpu ms: {t_vis:.2}/{c_vis:.2}");
     if let Some(py) = &python {
         let out = tmp.path().join("gta_scipy.raw");
-        let ms = python_ms(py, &script, &py_args("gta", 5, "scipy", 1, &out))?;
+        let (ms, cms) = python_ms(py, &script, &py_args("gta", 5, "scipy", 1, &out))?;
         let (n, m) = diff_u16(&img.data, &std::fs::read(&out)?);
         println!(
-            "python gta K=11 scipy convolve2d ms: {ms:.1}; rust gta vs it: {n} px differ (max {m})"
+            "python gta K=11 scipy convolve2d wall/cpu ms: {ms:.1}/{cms:.1}; rust gta vs it: {n} px differ (max {m})"
         );
         for imp in ["numpy", "scipy"] {
             let out = tmp.path().join(format!("visloc_{imp}.raw"));
-            let ms = python_ms(py, &script, &py_args("visloc", 6, imp, 1, &out))?;
+            let (ms, cms) = python_ms(py, &script, &py_args("visloc", 6, imp, 1, &out))?;
             let (n, m) = diff_u8(&vimg.data, &std::fs::read(&out)?);
             println!(
-                "python visloc {imp} ms: {ms:.1}; rust visloc vs it: {n} px differ (max {m}); speed-up of rust visloc {:.0}x",
-                ms / t_vis
+                "python visloc {imp} wall/cpu ms: {ms:.1}/{cms:.1}; rust visloc vs it: {n} px differ (max {m}); cpu speed-up of rust visloc {:.1}x",
+                cms / c_vis
             );
         }
     }
