@@ -291,7 +291,7 @@ pub fn splat(points: &[[f64; 3]], params: &SplatParams) -> Result<DepthMap> {
     };
     let cell = |k: usize| -> Option<Cell> {
         let rec = recs.get(k)?;
-        (rec.z > f64::NEG_INFINITY).then(|| Cell {
+        (rec.z > f64::NEG_INFINITY).then_some(Cell {
             v: sign * rec.z,
             fx: rec.fx,
             fy: rec.fy,
