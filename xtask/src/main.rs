@@ -3,10 +3,12 @@
 //!
 //! * `cargo xtask demo` — the README's first command: generates built-in
 //!   synthetic data and runs `skyloc` on it.
+//! * `cargo xtask eval` — evaluation reports (synthetic inputs by default).
 //! * `cargo xtask bench io` — point-cloud reader throughput, side by side
 //!   with the Python/C++ references when available.
 
 mod bench;
+mod eval;
 
 use anyhow::{Context as _, bail};
 use clap::{Parser, Subcommand};
@@ -28,6 +30,9 @@ enum Task {
         #[arg(long, default_value = "target/skyloc/demo")]
         out: PathBuf,
     },
+    /// Evaluation: synthetic self-check (no arguments) or a retrieval run
+    /// (--json test.json --query .. --gallery ..); writes target/skyloc/eval/report.md.
+    Eval(eval::EvalArgs),
     /// Run benchmarks and print comparison tables.
     #[command(subcommand)]
     Bench(bench::BenchTask),
@@ -38,6 +43,7 @@ fn main() -> anyhow::Result<()> {
     match cli.command {
         Task::Demo { out } => demo(&out),
         Task::Bench(task) => bench::run(task),
+        Task::Eval(args) => eval::run(args),
     }
 }
 

@@ -3,6 +3,7 @@
 //! Exit codes: 0 success, 1 internal failure, 2 bad input or bad usage (one
 //! line on stderr naming the file and the problem).
 
+mod eval;
 mod generate;
 mod register;
 
@@ -62,6 +63,10 @@ enum Command {
     /// Generate built-in synthetic data (no downloads needed).
     #[command(subcommand)]
     Generate(generate::GenerateCommand),
+    /// Evaluate results: retrieval, 6-DoF poses, rig simulation, rankings,
+    /// error statistics, image quality (Markdown, --json, --out DIR).
+    #[command(subcommand)]
+    Eval(eval::EvalCommand),
     /// Time reading a point cloud (used by `cargo xtask bench io`); prints
     /// one JSON line. Threads follow RAYON_NUM_THREADS.
     #[command(hide = true)]
@@ -109,6 +114,7 @@ fn main() -> ExitCode {
             let bad_input = err.chain().any(|cause| {
                 cause.downcast_ref::<skyloc_core::Error>().is_some()
                     || cause.downcast_ref::<skyloc_icp::Error>().is_some()
+                    || cause.downcast_ref::<skyloc_metrics::Error>().is_some()
                     || cause.downcast_ref::<BadInput>().is_some()
             });
             // One line: the context chain joined, innermost cause last.
@@ -163,6 +169,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Generate(cmd) => generate::run(cmd)?,
         Command::Register(args) => register::register_cmd(args)?,
         Command::Merge(args) => register::merge_cmd(args)?,
+        Command::Eval(cmd) => eval::run(cmd)?,
         Command::BenchRead { file, repeat } => bench_read(&file, repeat)?,
     }
     Ok(())

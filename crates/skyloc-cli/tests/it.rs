@@ -304,3 +304,77 @@ fn register_bunny_scans_globally() {
     assert!(v["result"]["fitness"].as_f64().unwrap() > 0.8, "{v}");
     assert!(v["result"]["inlier_rmse"].as_f64().unwrap() < 0.005, "{v}");
 }
+
+// ===================================================================
+// skyloc eval (helper branch `eval`): end-to-end through the binary.
+// ===================================================================
+
+#[test]
+fn eval_retrieval_tiny_set_known_r1_json() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n);
+    let npy = |path: &Path, rows: usize, data: &[f32]| {
+        skyloc_metrics::retrieval::io::write_npy_f32(path, rows, 2, data).unwrap();
+    };
+    std::fs::write(p("g.txt"), "7_0_0_0.png\n7_0_1_0.png\n").unwrap();
+    npy(&p("g.npy"), 2, &[1.0, 0.0, 0.0, 1.0]);
+    std::fs::write(p("q.txt"), "qa\nqb\n").unwrap();
+    // qa matches its positive; qb is closer to the wrong tile: R@1 = 50.
+    npy(&p("q.npy"), 2, &[1.0, 0.1, 0.9, 0.2]);
+    std::fs::write(
+        p("t.json"),
+        r#"[{"drone_img_name":"qa","drone_loc_x_y":[43.2,43.2],"pair_pos_sate_img_list":["7_0_0_0.png"]},
+            {"drone_img_name":"qb","drone_loc_x_y":[129.6,43.2],"pair_pos_sate_img_list":["7_0_1_0.png"]}]"#,
+    )
+    .unwrap();
+    let out_dir = p("report");
+    let out = skyloc(&[
+        "eval",
+        "retrieval",
+        "--pairs",
+        p("t.json").to_str().unwrap(),
+        "--query",
+        p("q.npy").to_str().unwrap(),
+        "--query-names",
+        p("q.txt").to_str().unwrap(),
+        "--gallery",
+        p("g.npy").to_str().unwrap(),
+        "--gallery-names",
+        p("g.txt").to_str().unwrap(),
+        "--json",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert_eq!(text.trim().lines().count(), 1);
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(v["all"]["recall"][0]["k"], 1);
+    assert_eq!(v["all"]["recall"][0]["value"], 50.0);
+    assert!(out_dir.join("report.md").is_file() && out_dir.join("recall_at_k.svg").is_file());
+}
+
+#[test]
+fn eval_pose_malformed_line_exits_2_naming_file_and_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let gt = dir.path().join("gt.txt");
+    let est = dir.path().join("est.txt");
+    std::fs::write(&gt, "a 1 0 0 0 0 0 0\nb 1 0 0 0 1 0 0\n").unwrap();
+    std::fs::write(&est, "a 1 0 0 0 0 0 0\nb 1 0 0 0 1 0\n").unwrap();
+    let out = skyloc(&[
+        "eval",
+        "pose",
+        "--gt",
+        gt.to_str().unwrap(),
+        "--est",
+        est.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("est.txt:2:"), "{err}");
+    assert!(out.stdout.is_empty(), "no partial report on stdout");
+}

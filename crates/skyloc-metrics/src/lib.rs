@@ -23,7 +23,9 @@ pub mod report;
 pub mod retrieval;
 
 pub use error::{Error, Result};
+pub mod colmap;
 pub mod image;
+pub mod plot;
 pub mod pose;
 pub mod rank;
 pub mod rig;
