@@ -969,7 +969,10 @@ pub fn stats(a: &StatsArgs) -> anyhow::Result<Report> {
             let errors = pose_errors(&gt, &est)?;
             let missing = errors.iter().filter(|e| !e.localized).count();
             if a.require_all && missing > 0 {
-                let first = errors.iter().find(|e| !e.localized).map_or("", |e| &e.name);
+                let first = errors
+                    .iter()
+                    .find(|e| !e.localized)
+                    .map_or("", |e| e.name.as_str());
                 return Err(bad(format!(
                     "{}: {missing} ground-truth frames have no estimate (first '{first}')",
                     est_path.display()
