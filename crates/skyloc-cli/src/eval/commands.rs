@@ -201,11 +201,15 @@ pub fn retrieval(a: &RetrievalArgs) -> anyhow::Result<Report> {
     let mut recall_ks = a.recall_ks.clone();
     recall_ks.sort_unstable();
     recall_ks.dedup();
-    let cfg = RetrievalConfig {
+    let mut cfg = RetrievalConfig {
         recall_ks,
         sdm_scale,
         ..RetrievalConfig::default()
     };
+    // SDM@K / Dis@K need K ranked tiles: drop the K beyond a small gallery.
+    let n_gallery = read_names(&a.gallery_names)?.len();
+    cfg.sdm_ks.retain(|&k| k <= n_gallery);
+    cfg.dis_ks.retain(|&k| k <= n_gallery);
     let r = evaluate_gta(&inputs, &cfg, &EngineOptions::default())?;
     let source = match &inputs.source {
         RetrievalSource::Descriptors { normalize, .. } => format!(

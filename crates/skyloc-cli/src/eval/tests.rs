@@ -141,7 +141,7 @@ fn retrieval_known_recall_and_report_files() {
     assert_eq!(sr.json["all"], r.json["all"]);
     std::fs::write(
         p("r.txt"),
-        "qa 7_0_0_0.png 7_0_0_1.png\nqb 7_0_1_0.png 7_0_0_1.png 7_0_0_0.png\nqc 7_0_0_1.png\n",
+        "qa 7_0_0_0.png 7_0_0_1.png 7_0_1_0.png 7_0_1_1.png\nqb 7_0_1_0.png 7_0_0_1.png 7_0_0_0.png 7_0_1_1.png\nqc 7_0_0_1.png 7_0_1_0.png 7_0_0_0.png 7_0_1_1.png\n",
     )
     .unwrap();
     let rr = run_ok(&[
