@@ -5,11 +5,13 @@
 //!   synthetic data and runs `skyloc` on it.
 //! * `cargo xtask build-dataset` — a GTA-UAV-compatible dataset from a
 //!   simulated flight, a flight folder or an OpenDroneMap survey.
+//! * `cargo xtask eval` — evaluation reports (synthetic inputs by default).
 //! * `cargo xtask bench io` — point-cloud reader throughput, side by side
 //!   with the Python/C++ references when available.
 
 mod bench;
 mod dataset;
+mod eval;
 
 use anyhow::{Context as _, bail};
 use clap::{Parser, Subcommand};
@@ -34,6 +36,9 @@ enum Task {
     /// Build a dataset: from a simulated procedural flight (default), a
     /// flight folder (`--flight`) or an OpenDroneMap survey (`--odm`).
     BuildDataset(dataset::BuildDatasetArgs),
+    /// Evaluation: synthetic self-check (no arguments) or a retrieval run
+    /// (--json test.json --query .. --gallery ..); writes target/skyloc/eval/report.md.
+    Eval(eval::EvalArgs),
     /// Run benchmarks and print comparison tables.
     #[command(subcommand)]
     Bench(bench::BenchTask),
@@ -45,6 +50,7 @@ fn main() -> anyhow::Result<()> {
         Task::Demo { out } => demo(&out),
         Task::Bench(task) => bench::run(task),
         Task::BuildDataset(args) => dataset::run(&args).map(|_| ()),
+        Task::Eval(args) => eval::run(args),
     }
 }
 

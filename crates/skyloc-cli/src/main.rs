@@ -4,6 +4,7 @@
 //! line on stderr naming the file and the problem).
 
 mod dataset;
+mod eval;
 mod generate;
 mod register;
 mod sim;
@@ -70,6 +71,10 @@ enum Command {
     /// Generate built-in synthetic data (no downloads needed).
     #[command(subcommand)]
     Generate(generate::GenerateCommand),
+    /// Evaluate results: retrieval, 6-DoF poses, rig simulation, rankings,
+    /// error statistics, image quality (Markdown, --json, --out DIR).
+    #[command(subcommand)]
+    Eval(eval::EvalCommand),
     /// Time reading a point cloud (used by `cargo xtask bench io`); prints
     /// one JSON line. Threads follow RAYON_NUM_THREADS.
     #[command(hide = true)]
@@ -119,6 +124,7 @@ fn main() -> ExitCode {
                     || cause.downcast_ref::<skyloc_icp::Error>().is_some()
                     || cause.downcast_ref::<skyloc_sim::Error>().is_some()
                     || cause.downcast_ref::<skyloc_dataset::Error>().is_some()
+                    || cause.downcast_ref::<skyloc_metrics::Error>().is_some()
                     || cause.downcast_ref::<BadInput>().is_some()
             });
             // One line: the context chain joined, innermost cause last.
@@ -175,6 +181,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Dataset(cmd) => dataset::run(cmd)?,
         Command::Register(args) => register::register_cmd(args)?,
         Command::Merge(args) => register::merge_cmd(args)?,
+        Command::Eval(cmd) => eval::run(cmd)?,
         Command::BenchRead { file, repeat } => bench_read(&file, repeat)?,
     }
     Ok(())
