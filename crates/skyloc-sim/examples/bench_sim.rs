@@ -5,8 +5,10 @@
 //! threads follow `RAYON_NUM_THREADS`.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]
 
+use skyloc_sim::cache::{CacheParams, CachedScene};
 use skyloc_sim::procedural::{ProceduralParams, ProceduralScene};
 use skyloc_sim::render::{RenderParams, render};
+use skyloc_sim::scene::Scene;
 use skyloc_sim::trajectory::{RandomViewParams, random_views};
 use std::time::Instant;
 
@@ -53,23 +55,53 @@ fn main() {
     )
     .unwrap();
     let params = RenderParams::default();
-    // Warm-up frame.
-    if let Some(f) = traj.frames.first() {
-        let _ = render(&scene, &f.pose, &k, &params);
-    }
-    let t1 = Instant::now();
-    let mut ok = 0usize;
-    for f in &traj.frames {
-        if render(&scene, &f.pose, &k, &params).is_ok() {
-            ok += 1;
-        }
-    }
-    let dt = t1.elapsed().as_secs_f64();
     let threads = rayon::current_num_threads();
+    let run = |scene: &dyn Scene, label: &str| {
+        let t1 = Instant::now();
+        let mut ok = 0usize;
+        for f in &traj.frames {
+            if render(scene, &f.pose, &k, &params).is_ok() {
+                ok += 1;
+            }
+        }
+        let dt = t1.elapsed().as_secs_f64();
+        println!(
+            "bench_sim: {threads} threads, {label}: {ok}/{} frames 512x384 RGB+depth in {dt:.2} s = {:.1} frames/s, peak RSS {:.0} MiB",
+            traj.frames.len(),
+            ok as f64 / dt,
+            peak_rss_mib()
+        );
+    };
+    if !args.iter().any(|a| a == "--cached-only") {
+        run(
+            &scene,
+            &format!("procedural, uncached (setup {setup:.2} s)"),
+        );
+    }
+    // The flight writer's path: the scene behind the tile cache, warmed
+    // over the whole 4 km^2 (what exporting the map does).
+    let cached = CachedScene::new(&scene, CacheParams::default()).unwrap();
+    let t2 = Instant::now();
+    let step = 1024.0 * scene.info().gsd;
+    let mut y = 0.0;
+    while y < SIDE_M {
+        let mut x = 0.0;
+        while x < SIDE_M {
+            cached
+                .window(
+                    [x, y],
+                    [(x + step).min(SIDE_M), (y + step).min(SIDE_M)],
+                    scene.info().gsd,
+                )
+                .unwrap();
+            x += step;
+        }
+        y += step;
+    }
+    let warm = t2.elapsed().as_secs_f64();
     println!(
-        "bench_sim: {threads} threads, 4 km^2 procedural scene (setup {setup:.2} s), {ok}/{} frames 512x384 RGB+depth in {dt:.2} s = {:.1} frames/s, peak RSS {:.0} MiB",
-        traj.frames.len(),
-        ok as f64 / dt,
-        peak_rss_mib()
+        "bench_sim: {threads} threads, cache warm-up over 4 km^2 in {warm:.1} s ({:.0} MiB cached)",
+        cached.cached_bytes() as f64 / (1u64 << 20) as f64
     );
+    run(&cached, "procedural behind the warm tile cache");
 }

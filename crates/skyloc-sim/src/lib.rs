@@ -24,6 +24,7 @@
 //! `skyloc_core::camera`. Depth is z along the optical axis in metres.
 #![deny(missing_docs)]
 
+pub mod cache;
 pub mod caption;
 pub mod degrade;
 pub mod error;

@@ -5,6 +5,7 @@
 //! Maps are written tile by tile, so a scene of any size is exported in
 //! bounded memory (one tile of colour, elevation and labels at a time).
 
+use crate::cache::{CacheParams, CachedScene};
 use crate::caption::{ViewStats, caption};
 use crate::degrade::{Degradation, LowLightParams};
 use crate::lidar::{LidarParams, lidar_scan};
@@ -272,6 +273,8 @@ pub struct FlightParams {
     pub map: Option<MapExportParams>,
     /// Seed of every random stage (noise, degradations).
     pub seed: u64,
+    /// The scene tile cache used while rendering.
+    pub cache: CacheParams,
 }
 
 impl FlightParams {
@@ -299,6 +302,7 @@ impl FlightParams {
             prior: Some(PriorNoise::default()),
             map: Some(MapExportParams::default()),
             seed: 0,
+            cache: CacheParams::default(),
         })
     }
 }
@@ -382,6 +386,10 @@ pub fn write_flight(
     if frames.is_empty() {
         return Err(Error::params("the trajectory has no frames"));
     }
+    // Every ground pixel is generated once: the map export and all frames
+    // read the same cached tiles.
+    let cached = CachedScene::new(scene, params.cache)?;
+    let scene: &dyn Scene = &cached;
     mkdir(folder, IMAGES_DIR)?;
     let k = params.camera;
     let mut flight = Flight::new(info.name.clone(), info.crs.clone());

@@ -73,7 +73,7 @@ pub const DEFAULT_MIN_COVERAGE: f64 = 0.98;
 pub const DEFAULT_MAX_WINDOW_PIXELS: usize = 1 << 22;
 /// The automatic window GSD is this fraction of the image's ground sample
 /// distance at the nearest visible ground (depth / focal length).
-pub const AUTO_GSD_FRACTION: f64 = 0.5;
+pub const AUTO_GSD_FRACTION: f64 = 1.0;
 /// The automatic window GSD is never finer than the scene's native GSD
 /// times this factor.
 pub const AUTO_GSD_FLOOR_FACTOR: f64 = 0.25;
