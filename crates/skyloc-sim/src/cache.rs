@@ -143,7 +143,7 @@ impl<'a> CachedScene<'a> {
     pub fn new(inner: &'a dyn Scene, params: CacheParams) -> Result<Self> {
         let info = inner.info().clone();
         let step = 1usize << params.levels.saturating_sub(1);
-        if params.levels == 0 || params.tile_px == 0 || params.tile_px % step != 0 {
+        if params.levels == 0 || params.tile_px == 0 || !params.tile_px.is_multiple_of(step) {
             return Err(Error::params(format!(
                 "cache tile side {} must be a positive multiple of 2^(levels - 1) = {step}",
                 params.tile_px
