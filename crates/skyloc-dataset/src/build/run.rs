@@ -643,6 +643,10 @@ fn process_frame(ctx: &Context<'_>, i: usize) -> Result<(FrameState, bool)> {
     }
     let state = match frame_outputs(ctx, i, frame, &hash) {
         Ok(state) => state,
+        // Writing failed: not the frame's fault, so the build stops.
+        Err(("output", message)) => {
+            return Err(Error::input(ctx.out, format!("frame {name:?}: {message}")));
+        }
         Err((stage, message)) => skipped(i, name, &hash, stage, message),
     };
     write_json(&state_file, &state)?;
