@@ -1,0 +1,2 @@
+//! skyloc-enhance: low-light image enhancement.
+#![deny(missing_docs)]

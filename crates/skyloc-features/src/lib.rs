@@ -1,0 +1,2 @@
+//! skyloc-features: EffiVGG descriptors.
+#![deny(missing_docs)]
