@@ -413,7 +413,7 @@ mod tests {
         let w = b.param_mut("c.weight").unwrap();
         w.data.iter_mut().for_each(|v| *v = 0.0);
         w.data[4] = 1.0; // out 0 <- in 0 centre
-        w.data[9 + 9 + 4] = 1.0; // out 1 <- in 1 centre
+        w.data[3 * 9 + 4] = 1.0; // out 1 <- in 1 centre ([1, 1, 1, 1])
         let g = b.finish().unwrap();
         let input = Tensor::new(vec![1, 2, 3, 4], (0..24).map(|v| v as f32).collect()).unwrap();
         let out = run(&g, &[input.clone()]).unwrap();
