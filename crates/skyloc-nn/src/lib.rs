@@ -17,6 +17,8 @@
 pub mod contract;
 pub mod error;
 pub mod graph;
+pub mod infer;
+pub mod onnx;
 pub mod reference;
 pub mod rng;
 pub mod tensor;
@@ -24,4 +26,5 @@ pub mod tensor;
 pub use contract::{Dim, ModelContract, Normalisation, TensorSpec};
 pub use error::{Error, Result};
 pub use graph::{Graph, GraphBuilder, Node, Op, Value};
+pub use infer::{BackendKind, Engine, InferOptions, Model};
 pub use tensor::Tensor;
