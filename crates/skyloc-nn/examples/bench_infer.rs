@@ -59,7 +59,9 @@ fn main() -> skyloc_nn::Result<()> {
     let n = shape.iter().product();
     let input = Tensor::new(shape, (0..n).map(|_| rng.uniform() as f32).collect())?;
 
-    println!("conv {KERNEL}x{KERNEL} {CHANNELS}->{CHANNELS} on 1x{CHANNELS}x{SIZE}x{SIZE}, median of {RUNS}");
+    println!(
+        "conv {KERNEL}x{KERNEL} {CHANNELS}->{CHANNELS} on 1x{CHANNELS}x{SIZE}x{SIZE}, median of {RUNS}"
+    );
     let mut reference: Option<Tensor> = None;
     for backend in [BackendKind::Tract, BackendKind::OnnxRuntime] {
         for threads in [1, 2] {

@@ -200,11 +200,7 @@ impl Model {
             if n != t.data.len() {
                 return Err(self.input_err(
                     &spec.name,
-                    format!(
-                        "shape {:?} needs {n} values, got {}",
-                        t.shape,
-                        t.data.len()
-                    ),
+                    format!("shape {:?} needs {n} values, got {}", t.shape, t.data.len()),
                 ));
             }
             if let Some(i) = t.shape.iter().position(|&d| d == 0) {
@@ -237,7 +233,9 @@ impl Model {
                             ),
                         ));
                     }
-                    Dim::Dynamic { name, multiple_of } if *multiple_of > 1 && got % multiple_of != 0 => {
+                    Dim::Dynamic { name, multiple_of }
+                        if *multiple_of > 1 && got % multiple_of != 0 =>
+                    {
                         return Err(self.input_err(
                             &spec.name,
                             format!(

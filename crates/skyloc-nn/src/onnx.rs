@@ -82,8 +82,11 @@ pub(crate) fn contract_of(proto: &ModelProto, path: &Path) -> Result<ModelContra
                 "metadata key {CONTRACT_KEY} is absent (not a skyloc model?)"
             ))
         })?;
-    serde_json::from_str(&entry.value)
-        .map_err(|e| model_err(format!("metadata key {CONTRACT_KEY} is not a valid contract: {e}")))
+    serde_json::from_str(&entry.value).map_err(|e| {
+        model_err(format!(
+            "metadata key {CONTRACT_KEY} is not a valid contract: {e}"
+        ))
+    })
 }
 
 /// Writes `bytes` to a temporary sibling of `path`, then renames it over `path`.
@@ -685,9 +688,15 @@ mod tests {
         let bytes = to_onnx_bytes(&small_graph()).unwrap();
         let cut = dir.path().join("cut.onnx");
         std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
-        assert!(matches!(read_contract(&cut).unwrap_err(), Error::Model { .. }));
+        assert!(matches!(
+            read_contract(&cut).unwrap_err(),
+            Error::Model { .. }
+        ));
 
         let missing = dir.path().join("missing.onnx");
-        assert!(matches!(read_contract(&missing).unwrap_err(), Error::Io { .. }));
+        assert!(matches!(
+            read_contract(&missing).unwrap_err(),
+            Error::Io { .. }
+        ));
     }
 }

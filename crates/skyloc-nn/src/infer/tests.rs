@@ -369,7 +369,10 @@ fn backend_names_parse_and_print() {
         "onnxruntime".parse::<BackendKind>().unwrap(),
         BackendKind::OnnxRuntime
     );
-    assert_eq!("ORT".parse::<BackendKind>().unwrap(), BackendKind::OnnxRuntime);
+    assert_eq!(
+        "ORT".parse::<BackendKind>().unwrap(),
+        BackendKind::OnnxRuntime
+    );
     assert!(matches!(
         "cuda".parse::<BackendKind>().unwrap_err(),
         Error::Param { .. }
@@ -388,7 +391,10 @@ fn a_missing_ort_library_is_a_clear_error() {
     };
     let e = ort_library_path(&opts).unwrap_err();
     assert!(matches!(e, Error::OnnxRuntime(_)), "{e}");
-    assert!(e.to_string().contains("/nonexistent/libonnxruntime.so.1"), "{e}");
+    assert!(
+        e.to_string().contains("/nonexistent/libonnxruntime.so.1"),
+        "{e}"
+    );
     assert!(e.to_string().contains("pip install onnxruntime"), "{e}");
     let g = cases().swap_remove(0).graph;
     let e = Model::from_bytes(&to_onnx_bytes(&g).unwrap(), "m", &opts).unwrap_err();

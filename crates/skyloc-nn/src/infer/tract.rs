@@ -116,9 +116,7 @@ impl Engine for TractEngine {
         outputs
             .iter()
             .map(|v| {
-                let v = v
-                    .cast_to::<f32>()
-                    .map_err(infer_err)?;
+                let v = v.cast_to::<f32>().map_err(infer_err)?;
                 let view = v.try_as_plain_ram().map_err(infer_err)?;
                 let data = view.as_slice::<f32>().map_err(infer_err)?.to_vec();
                 Tensor::new(v.shape().to_vec(), data)
