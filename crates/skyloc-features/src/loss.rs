@@ -328,7 +328,8 @@ pub fn cldp(features: &Tensor, params: &CldpParams) -> Result<CldpLoss> {
         Ok::<_, candle_core::Error>((prototype, instance))
     })())?;
     let total = c((|| {
-        prototype.affine(params.prototype_weight, 0.0)? + instance.affine(params.instance_weight, 0.0)?
+        prototype.affine(params.prototype_weight, 0.0)?
+            + instance.affine(params.instance_weight, 0.0)?
     })())?;
     Ok(CldpLoss {
         total,
@@ -472,7 +473,11 @@ mod tests {
         let fd = (naive_info_nce(&dp, &s, Some(&iou), theta0)
             - naive_info_nce(&dm, &s, Some(&iou), theta0))
             / (2.0 * h);
-        assert!((gd[i][j] - fd).abs() < 1e-6, "feature grad {} vs {fd}", gd[i][j]);
+        assert!(
+            (gd[i][j] - fd).abs() < 1e-6,
+            "feature grad {} vs {fd}",
+            gd[i][j]
+        );
     }
 
     #[test]
@@ -487,7 +492,12 @@ mod tests {
     }
 
     /// Naive f64 CLDP terms for given prototypes and assignments.
-    fn naive_cldp(f: &[Vec<f64>], protos: &[Vec<f64>], assign: &[usize], p: &CldpParams) -> (f64, f64) {
+    fn naive_cldp(
+        f: &[Vec<f64>],
+        protos: &[Vec<f64>],
+        assign: &[usize],
+        p: &CldpParams,
+    ) -> (f64, f64) {
         let (n, k) = (f.len(), protos.len());
         let mut proto = 0.0;
         for i in 0..n {
@@ -508,12 +518,17 @@ mod tests {
                 .map(|j| dot(&f[i], &f[j]) / p.temperature)
                 .collect();
             let l = lse(&others);
-            let posj: Vec<usize> = (0..n).filter(|&j| j != i && assign[j] == assign[i]).collect();
+            let posj: Vec<usize> = (0..n)
+                .filter(|&j| j != i && assign[j] == assign[i])
+                .collect();
             if posj.is_empty() {
                 continue;
             }
             anchors += 1;
-            let s: f64 = posj.iter().map(|&j| dot(&f[i], &f[j]) / p.temperature - l).sum();
+            let s: f64 = posj
+                .iter()
+                .map(|&j| dot(&f[i], &f[j]) / p.temperature - l)
+                .sum();
             inst -= s / posj.len() as f64;
         }
         if anchors > 0 {
@@ -537,8 +552,14 @@ mod tests {
             let scalar = |t: &Tensor| t.to_dtype(DType::F64).unwrap().to_scalar::<f64>().unwrap();
             let (wp, wi) = naive_cldp(&f, &out.prototypes, &out.assignments, &params);
             let tol = if dtype == DType::F64 { 1e-10 } else { 1e-5 };
-            assert!((scalar(&out.prototype) - wp).abs() < tol * wp.abs().max(1.0), "{wp}");
-            assert!((scalar(&out.instance) - wi).abs() < tol * wi.abs().max(1.0), "{wi}");
+            assert!(
+                (scalar(&out.prototype) - wp).abs() < tol * wp.abs().max(1.0),
+                "{wp}"
+            );
+            assert!(
+                (scalar(&out.instance) - wi).abs() < tol * wi.abs().max(1.0),
+                "{wi}"
+            );
             let tot = wp + 0.7 * wi;
             assert!((scalar(&out.total) - tot).abs() < tol * tot.abs().max(1.0));
             assert!(wp > 0.0 && wi > 0.0);
@@ -574,7 +595,12 @@ mod tests {
             }
         }
         for (k, c) in cs.iter().enumerate() {
-            let members: Vec<&Vec<f64>> = pts.iter().zip(&a).filter(|(_, x)| **x == k).map(|(p, _)| p).collect();
+            let members: Vec<&Vec<f64>> = pts
+                .iter()
+                .zip(&a)
+                .filter(|(_, x)| **x == k)
+                .map(|(p, _)| p)
+                .collect();
             let mean0 = members.iter().map(|p| p[0]).sum::<f64>() / members.len() as f64;
             assert!((mean0 - c[0]).abs() < 1e-12);
         }

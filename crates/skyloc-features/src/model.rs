@@ -101,10 +101,16 @@ impl EffiVggParams {
     pub fn validate(&self) -> Result<()> {
         let bad = |name: &'static str, reason: String| Err(Error::Param { name, reason });
         if self.widths.contains(&0) {
-            return bad("widths", format!("{:?}: every width must be > 0", self.widths));
+            return bad(
+                "widths",
+                format!("{:?}: every width must be > 0", self.widths),
+            );
         }
         if self.blocks.contains(&0) {
-            return bad("blocks", format!("{:?}: every stage needs a block", self.blocks));
+            return bad(
+                "blocks",
+                format!("{:?}: every stage needs a block", self.blocks),
+            );
         }
         if self.descriptor_dim == 0 {
             return bad("descriptor_dim", "must be > 0".into());
@@ -113,10 +119,13 @@ impl EffiVggParams {
             return bad("gem_p", format!("{} must be finite and > 0", self.gem_p));
         }
         let down = STAGE_STRIDE.pow(STAGES as u32);
-        if self.input_multiple == 0 || self.input_multiple % down != 0 {
+        if self.input_multiple == 0 || !self.input_multiple.is_multiple_of(down) {
             return bad(
                 "input_multiple",
-                format!("{} must be a positive multiple of {down}", self.input_multiple),
+                format!(
+                    "{} must be a positive multiple of {down}",
+                    self.input_multiple
+                ),
             );
         }
         Ok(())
@@ -226,9 +235,25 @@ pub fn build_train(params: &EffiVggParams, seed: u64) -> Result<Graph> {
     let mut x = b.input(INPUT_NAME, IMAGE_CHANNELS);
     for spec in params.block_plan() {
         let p = &spec.prefix;
-        let c3 = b.conv(&format!("{p}.conv3"), &x, spec.cout, K3, spec.stride, 1, false);
+        let c3 = b.conv(
+            &format!("{p}.conv3"),
+            &x,
+            spec.cout,
+            K3,
+            spec.stride,
+            1,
+            false,
+        );
         let n3 = b.batch_norm(&format!("{p}.bn3"), &c3);
-        let c1 = b.conv(&format!("{p}.conv1"), &x, spec.cout, 1, spec.stride, 1, false);
+        let c1 = b.conv(
+            &format!("{p}.conv1"),
+            &x,
+            spec.cout,
+            1,
+            spec.stride,
+            1,
+            false,
+        );
         let n1 = b.batch_norm(&format!("{p}.bn1"), &c1);
         let mut s = b.add(&format!("{p}.sum"), &n3, &n1);
         if spec.has_identity() {
@@ -280,7 +305,12 @@ fn node_op<'a>(g: &'a Graph, name: &str) -> Result<&'a Op> {
         .iter()
         .find(|n| n.name == name)
         .map(|n| &n.op)
-        .ok_or_else(|| graph_err(g, format!("node {name} missing: not an EffiVGG training graph")))
+        .ok_or_else(|| {
+            graph_err(
+                g,
+                format!("node {name} missing: not an EffiVGG training graph"),
+            )
+        })
 }
 
 fn param<'a>(g: &'a Graph, name: &str) -> Result<&'a Tensor> {
@@ -340,15 +370,22 @@ fn fold_conv_branch(
         padding,
     } = node_op(g, conv_node)?
     else {
-        return Err(graph_err(g, format!("node {conv_node} is not a convolution")));
+        return Err(graph_err(
+            g,
+            format!("node {conv_node} is not a convolution"),
+        ));
     };
     let w = param(g, weight)?;
     let (cout, cig, k) = match w.shape.as_slice() {
         &[o, i, kh, kw] if kh == kw => (o, i, kh),
-        s => return Err(graph_err(g, format!("conv {conv_node}: weight shape {s:?}"))),
+        s => {
+            return Err(graph_err(
+                g,
+                format!("conv {conv_node}: weight shape {s:?}"),
+            ));
+        }
     };
-    if cout != spec.cout || cig * groups != spec.cin || !(k == 1 || k == K3) || *padding != k / 2
-    {
+    if cout != spec.cout || cig * groups != spec.cin || !(k == 1 || k == K3) || *padding != k / 2 {
         return Err(graph_err(
             g,
             format!(
@@ -367,13 +404,13 @@ fn fold_conv_branch(
     }
     let mut kernel = vec![0.0f64; cout * cig * K3 * K3];
     let off = (K3 - k) / 2; // 1x1 goes to the centre tap
-    for o in 0..cout {
+    for (o, &to) in t.iter().enumerate() {
         for i in 0..cig {
             for y in 0..k {
                 for x in 0..k {
                     let src = ((o * cig + i) * k + y) * k + x;
                     let dst = ((o * cig + i) * K3 + y + off) * K3 + x + off;
-                    kernel[dst] = f64::from(w.data[src]) * t[o];
+                    kernel[dst] = f64::from(w.data[src]) * to;
                 }
             }
         }

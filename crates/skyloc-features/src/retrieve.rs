@@ -25,9 +25,17 @@ pub struct RgbImage<'a> {
 /// centres), centre-crops `size x size`, scales bytes to [0, 1] and applies
 /// `norm` (`x = (v * scale - mean[c]) / std[c]`). Returns `[1, 3, size, size]`.
 pub fn preprocess(img: &RgbImage<'_>, size: usize, norm: &Normalisation) -> Result<Tensor> {
-    let bad = |reason: String| Err(Error::Param { name: "image", reason });
+    let bad = |reason: String| {
+        Err(Error::Param {
+            name: "image",
+            reason,
+        })
+    };
     if img.width == 0 || img.height == 0 || size == 0 {
-        return bad(format!("{}x{} image to {size}: empty", img.width, img.height));
+        return bad(format!(
+            "{}x{} image to {size}: empty",
+            img.width, img.height
+        ));
     }
     if img.data.len() != img.width * img.height * RGB {
         return bad(format!(
@@ -127,7 +135,11 @@ pub fn top_k(queries: &Tensor, gallery: &Tensor, k: usize) -> Result<Vec<Vec<Hit
         let mut hits: Vec<Hit> = (0..g)
             .map(|gi| {
                 let gr = &gallery.data[gi * d..(gi + 1) * d];
-                let s: f64 = qr.iter().zip(gr).map(|(a, b)| f64::from(*a) * f64::from(*b)).sum();
+                let s: f64 = qr
+                    .iter()
+                    .zip(gr)
+                    .map(|(a, b)| f64::from(*a) * f64::from(*b))
+                    .sum();
                 Hit {
                     index: gi,
                     score: s as f32,
@@ -155,9 +167,19 @@ mod tests {
         assert!((r[0][1].score - 0.8).abs() < 1e-6);
         assert_eq!(top_k(&q, &g, 10).unwrap()[0].len(), 3);
         let empty = Tensor::new(vec![0, 2], vec![]).unwrap();
-        assert!(top_k(&q, &empty, 1).unwrap_err().to_string().contains("no tiles"));
+        assert!(
+            top_k(&q, &empty, 1)
+                .unwrap_err()
+                .to_string()
+                .contains("no tiles")
+        );
         let g3 = Tensor::new(vec![1, 3], vec![1.0; 3]).unwrap();
-        assert!(top_k(&q, &g3, 1).unwrap_err().to_string().contains("dimension"));
+        assert!(
+            top_k(&q, &g3, 1)
+                .unwrap_err()
+                .to_string()
+                .contains("dimension")
+        );
         assert!(top_k(&q, &g, 0).is_err());
     }
 
@@ -185,12 +207,21 @@ mod tests {
         };
         let t = preprocess(&img, 2, &norm).unwrap();
         assert_eq!(t.shape, vec![1, 3, 2, 2]);
-        assert!(t.data.iter().all(|v| (v - 1.0).abs() < 1e-6), "{:?}", t.data);
+        assert!(
+            t.data.iter().all(|v| (v - 1.0).abs() < 1e-6),
+            "{:?}",
+            t.data
+        );
         let bad = RgbImage {
             width: 3,
             height: 3,
             data: &data,
         };
-        assert!(preprocess(&bad, 2, &norm).unwrap_err().to_string().contains("bytes"));
+        assert!(
+            preprocess(&bad, 2, &norm)
+                .unwrap_err()
+                .to_string()
+                .contains("bytes")
+        );
     }
 }

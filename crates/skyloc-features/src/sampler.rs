@@ -123,7 +123,10 @@ impl ExclusiveSampler {
     pub fn conflicts(&self, a: usize, b: usize) -> bool {
         let (pa, pb) = (self.pairs[a], self.pairs[b]);
         let linked = |d: usize, t: usize| self.linked.get(&d).is_some_and(|s| s.contains(&t));
-        pa.drone == pb.drone || pa.tile == pb.tile || linked(pa.drone, pb.tile) || linked(pb.drone, pa.tile)
+        pa.drone == pb.drone
+            || pa.tile == pb.tile
+            || linked(pa.drone, pb.tile)
+            || linked(pb.drone, pa.tile)
     }
 
     /// The batches of epoch `epoch` (deterministic in seed and epoch).
@@ -205,8 +208,14 @@ mod tests {
                 let (pa, pb) = (pairs[a], pairs[b]);
                 assert_ne!(pa.drone, pb.drone, "drone shared in {batch:?}");
                 assert_ne!(pa.tile, pb.tile, "tile shared in {batch:?}");
-                assert!(!linked(pa.drone, pb.tile), "{pa:?} linked to tile of {pb:?}");
-                assert!(!linked(pb.drone, pa.tile), "{pb:?} linked to tile of {pa:?}");
+                assert!(
+                    !linked(pa.drone, pb.tile),
+                    "{pa:?} linked to tile of {pb:?}"
+                );
+                assert!(
+                    !linked(pb.drone, pa.tile),
+                    "{pb:?} linked to tile of {pa:?}"
+                );
             }
         }
     }
@@ -264,7 +273,12 @@ mod tests {
     #[test]
     fn sparse_instance_fills_full_batches() {
         // Disjoint drones and tiles: every batch but the last is full.
-        let pairs: Vec<TrainPair> = (0..50).map(|i| TrainPair { drone: i, tile: 100 + i }).collect();
+        let pairs: Vec<TrainPair> = (0..50)
+            .map(|i| TrainPair {
+                drone: i,
+                tile: 100 + i,
+            })
+            .collect();
         let s = ExclusiveSampler::new(
             pairs,
             &[],
