@@ -7,6 +7,7 @@
 //! - `loss.rs` (candle, needs the candle-core dependency and `pub mod loss;`): weighted InfoNCE and CLDP.
 #![deny(missing_docs)]
 
+pub mod loss;
 pub mod model;
 pub mod retrieve;
 pub mod sampler;
