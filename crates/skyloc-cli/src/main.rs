@@ -4,10 +4,12 @@
 //! line on stderr naming the file and the problem).
 
 mod dataset;
+mod enhance;
 mod eval;
 mod generate;
 mod register;
 mod sim;
+mod train;
 
 use clap::{Parser, Subcommand, ValueEnum};
 use skyloc_core::pointcloud::{self, PcdEncoding, PlyEncoding, Precision, WriteOptions};
@@ -75,6 +77,12 @@ enum Command {
     /// error statistics, image quality (Markdown, --json, --out DIR).
     #[command(subcommand)]
     Eval(eval::EvalCommand),
+    /// Enhance low-light images (file or folder -> folder); --evaluate
+    /// prints PSNR/SSIM of the model and the baselines.
+    Enhance(enhance::EnhanceArgs),
+    /// Train the learned stages (CPU).
+    #[command(subcommand)]
+    Train(train::TrainCommand),
     /// Time reading a point cloud (used by `cargo xtask bench io`); prints
     /// one JSON line. Threads follow RAYON_NUM_THREADS.
     #[command(hide = true)]
@@ -182,6 +190,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Register(args) => register::register_cmd(args)?,
         Command::Merge(args) => register::merge_cmd(args)?,
         Command::Eval(cmd) => eval::run(cmd)?,
+        Command::Enhance(args) => enhance::run(args)?,
+        Command::Train(cmd) => train::run(cmd)?,
         Command::BenchRead { file, repeat } => bench_read(&file, repeat)?,
     }
     Ok(())
