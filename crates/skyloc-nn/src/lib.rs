@@ -20,6 +20,7 @@ pub mod graph;
 pub mod reference;
 pub mod rng;
 pub mod tensor;
+pub mod train;
 
 pub use contract::{Dim, ModelContract, Normalisation, TensorSpec};
 pub use error::{Error, Result};
