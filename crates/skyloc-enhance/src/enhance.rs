@@ -405,4 +405,51 @@ mod tests {
         assert_eq!((out.width, out.height), (10, 6));
         assert_eq!(rep.tiles, 1);
     }
+
+    #[test]
+    fn the_exported_model_matches_the_reference_interpreter() {
+        let g = crate::model::build(&crate::model::EnhanceNetParams::default()).unwrap();
+        let bytes = skyloc_nn::onnx::to_onnx_bytes(&g).unwrap();
+        let m = Model::from_bytes(&bytes, "untrained", &InferOptions::default()).unwrap();
+        let p = EnhanceParams {
+            gate_luminance: 1.0,
+            tile: 16,
+            overlap: 4,
+            ..EnhanceParams::default()
+        };
+        let enh = Enhancer::new(m, p.clone()).unwrap();
+        let f = random_frame(22, 18, 3, 0.2, 5);
+        let (got, rep) = enh.enhance(&f).unwrap();
+        assert!(rep.tiles > 1);
+        let run = |t: &Tensor| -> Result<Tensor> {
+            Ok(skyloc_nn::reference::run(&g, std::slice::from_ref(t))?.swap_remove(0))
+        };
+        let (want, _) = enhance_with(&run, 4, &f, &p).unwrap();
+        let d = got
+            .data
+            .iter()
+            .zip(&want.data)
+            .fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+        assert!(d < 1e-4, "max diff {d}");
+        // A model with another task is refused, naming the problem.
+        let mut other = g.clone();
+        other.contract.task = "embed".into();
+        let bytes = skyloc_nn::onnx::to_onnx_bytes(&other).unwrap();
+        let m = Model::from_bytes(&bytes, "other", &InferOptions::default()).unwrap();
+        let e = Enhancer::new(m, EnhanceParams::default()).unwrap_err();
+        assert!(e.is_bad_input() && e.to_string().contains("embed"), "{e}");
+    }
+
+    #[test]
+    fn the_builtin_model_loads_and_brightens() {
+        let enh = Enhancer::builtin(&InferOptions::default(), EnhanceParams::default()).unwrap();
+        let f = random_frame(32, 24, 3, 0.1, 6);
+        let (out, rep) = enh.enhance(&f).unwrap();
+        assert!(!rep.gated);
+        assert!(out.mean_luminance() > f.mean_luminance(), "{rep:?}");
+        let grey = f.to_grey();
+        let (g, _) = enh.enhance(&grey).unwrap();
+        assert_eq!(g.channels, 1);
+        assert!(serde_json::from_str::<serde_json::Value>(BUILTIN_METRICS).is_ok());
+    }
 }
