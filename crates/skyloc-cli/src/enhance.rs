@@ -94,7 +94,8 @@ pub fn run(args: EnhanceArgs) -> anyhow::Result<()> {
     }
     .map_err(bad)?;
     if args.evaluate {
-        let tables = skyloc_enhance::eval::evaluate_enhancer(&enhancer, &args.cache).map_err(bad)?;
+        let tables =
+            skyloc_enhance::eval::evaluate_enhancer(&enhancer, &args.cache).map_err(bad)?;
         for t in tables {
             println!("{}", t.markdown());
         }
@@ -122,7 +123,11 @@ pub fn run(args: EnhanceArgs) -> anyhow::Result<()> {
             "{} -> {}: {} (mean luminance {:.3} -> {:.3}, {:.0} ms)",
             f.display(),
             dst.display(),
-            if rep.gated { "bright, unchanged" } else { "enhanced" },
+            if rep.gated {
+                "bright, unchanged"
+            } else {
+                "enhanced"
+            },
             rep.mean_luminance_before,
             rep.mean_luminance_after,
             rep.ms

@@ -67,6 +67,10 @@ fn main() -> Result<()> {
     }
     let g = time(|| adaptive_gamma(&frame, 0.45).map(|_| ()))?;
     let c = time(|| clahe(&frame, &ClaheParams::default()).map(|_| ()))?;
-    println!("gamma-adaptive: {:.1} ms/frame; clahe: {:.1} ms/frame", g * 1e3, c * 1e3);
+    println!(
+        "gamma-adaptive: {:.1} ms/frame; clahe: {:.1} ms/frame",
+        g * 1e3,
+        c * 1e3
+    );
     Ok(())
 }

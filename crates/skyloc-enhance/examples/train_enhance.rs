@@ -25,6 +25,11 @@ fn main() -> skyloc_enhance::Result<()> {
         );
     })?;
     println!("{}", r.heldout.markdown());
-    println!("wrote {} ({} steps, final loss {:.4})", r.onnx.display(), r.steps_run, r.final_loss);
+    println!(
+        "wrote {} ({} steps, final loss {:.4})",
+        r.onnx.display(),
+        r.steps_run,
+        r.final_loss
+    );
     Ok(())
 }

@@ -27,11 +27,17 @@ const BINS: usize = 256;
 /// is raised to `g`.
 pub fn adaptive_gamma(f: &Frame, target: f32) -> Result<Frame> {
     if !(target > 0.0 && target < 1.0) {
-        return Err(Error::param("gamma.target", format!("{target} must be in (0, 1)")));
+        return Err(Error::param(
+            "gamma.target",
+            format!("{target} must be in (0, 1)"),
+        ));
     }
     let l = f.luminance();
     let mean_pow = |g: f32| {
-        l.iter().map(|&v| f64::from(v.max(0.0).powf(g))).sum::<f64>() / l.len() as f64
+        l.iter()
+            .map(|&v| f64::from(v.max(0.0).powf(g)))
+            .sum::<f64>()
+            / l.len() as f64
     };
     // mean(Y^g) decreases with g: bisect in log space.
     let (mut lo, mut hi) = (GAMMA_RANGE[0].ln(), GAMMA_RANGE[1].ln());
@@ -89,7 +95,11 @@ pub fn clahe_plane(plane: &[u8], w: usize, h: usize, p: &ClaheParams) -> Result<
     if p.tiles == 0 || plane.len() != w * h || w == 0 || h == 0 {
         return Err(Error::param(
             "clahe",
-            format!("{} tiles for a {w} x {h} plane of {} values", p.tiles, plane.len()),
+            format!(
+                "{} tiles for a {w} x {h} plane of {} values",
+                p.tiles,
+                plane.len()
+            ),
         ));
     }
     let t = p.tiles;
@@ -221,7 +231,11 @@ mod tests {
         let f = Frame::new(8, 8, 3, data).unwrap();
         let g = adaptive_gamma(&f, 0.4).unwrap();
         // Independent check: mean of Y^g (g recovered from one pixel's channel).
-        assert!((g.mean_luminance() - 0.4).abs() < 0.03, "{}", g.mean_luminance());
+        assert!(
+            (g.mean_luminance() - 0.4).abs() < 0.03,
+            "{}",
+            g.mean_luminance()
+        );
         let fg = fixed_gamma(&f);
         assert!((fg.data[0] - f.data[0].powf(1.0 / 2.2)).abs() < 1e-6);
         assert!(adaptive_gamma(&f, 1.5).is_err());
@@ -234,7 +248,16 @@ mod tests {
         let mut rng = SplitMix64::new(9);
         let (w, h) = (13, 7);
         let plane: Vec<u8> = (0..w * h).map(|_| (rng.below(60) + 20) as u8).collect();
-        let out = clahe_plane(&plane, w, h, &ClaheParams { tiles: 1, clip: 0.0 }).unwrap();
+        let out = clahe_plane(
+            &plane,
+            w,
+            h,
+            &ClaheParams {
+                tiles: 1,
+                clip: 0.0,
+            },
+        )
+        .unwrap();
         for (i, &v) in plane.iter().enumerate() {
             let cdf = plane.iter().filter(|&&u| u <= v).count();
             let want = (255.0 * cdf as f32 / (w * h) as f32).round() as u8;
@@ -251,7 +274,16 @@ mod tests {
     #[test]
     fn clip_limit_follows_opencv_redistribution() {
         let plane = vec![100u8; 256];
-        let out = clahe_plane(&plane, 16, 16, &ClaheParams { tiles: 1, clip: 2.0 }).unwrap();
+        let out = clahe_plane(
+            &plane,
+            16,
+            16,
+            &ClaheParams {
+                tiles: 1,
+                clip: 2.0,
+            },
+        )
+        .unwrap();
         assert!(out.iter().all(|&v| v == 103), "{}", out[0]);
     }
 
@@ -267,6 +299,17 @@ mod tests {
         for p in rgb.data.chunks_exact(3) {
             assert!((p[0] - p[1]).abs() < 1e-6 && (p[1] - p[2]).abs() < 1e-6);
         }
-        assert!(clahe_plane(&[0u8; 4], 2, 2, &ClaheParams { tiles: 0, clip: 2.0 }).is_err());
+        assert!(
+            clahe_plane(
+                &[0u8; 4],
+                2,
+                2,
+                &ClaheParams {
+                    tiles: 0,
+                    clip: 2.0
+                }
+            )
+            .is_err()
+        );
     }
 }

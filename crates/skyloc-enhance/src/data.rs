@@ -320,7 +320,9 @@ mod tests {
     #[test]
     fn degradation_darkens_deterministically() {
         let mut rng = SplitMix64::new(5);
-        let data: Vec<f32> = (0..3 * 32 * 24).map(|_| 0.3 + 0.5 * rng.uniform() as f32).collect();
+        let data: Vec<f32> = (0..3 * 32 * 24)
+            .map(|_| 0.3 + 0.5 * rng.uniform() as f32)
+            .collect();
         let f = Frame::new(32, 24, 3, data).unwrap();
         let mut darker = 0;
         for s in 0..20 {

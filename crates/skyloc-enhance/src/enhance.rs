@@ -296,7 +296,10 @@ fn tile_starts(n: usize, tile: usize, overlap: usize) -> (Vec<usize>, usize) {
         return (vec![0], n);
     }
     let step = tile - overlap;
-    let mut v: Vec<usize> = (0..).map(|i| i * step).take_while(|&s| s + tile < n).collect();
+    let mut v: Vec<usize> = (0..)
+        .map(|i| i * step)
+        .take_while(|&s| s + tile < n)
+        .collect();
     v.push(n - tile);
     (v, tile)
 }
@@ -323,7 +326,9 @@ mod tests {
 
     fn random_frame(w: usize, h: usize, c: usize, scale: f32, seed: u64) -> Frame {
         let mut rng = SplitMix64::new(seed);
-        let d = (0..w * h * c).map(|_| scale * rng.uniform() as f32).collect();
+        let d = (0..w * h * c)
+            .map(|_| scale * rng.uniform() as f32)
+            .collect();
         Frame::new(w, h, c, d).unwrap()
     }
 
@@ -386,9 +391,18 @@ mod tests {
         assert!(rep.gated);
         assert_eq!(out, f);
         for p in [
-            EnhanceParams { strength: 1.5, ..EnhanceParams::default() },
-            EnhanceParams { tile: 30, ..EnhanceParams::default() },
-            EnhanceParams { overlap: 300, ..EnhanceParams::default() },
+            EnhanceParams {
+                strength: 1.5,
+                ..EnhanceParams::default()
+            },
+            EnhanceParams {
+                tile: 30,
+                ..EnhanceParams::default()
+            },
+            EnhanceParams {
+                overlap: 300,
+                ..EnhanceParams::default()
+            },
         ] {
             assert!(enhance_with(&pointwise, 4, &f, &p).is_err());
         }

@@ -154,7 +154,9 @@ pub fn brighton_pairs() -> Result<Vec<(Frame, Frame)>> {
     let mut out = Vec::new();
     for (i, f) in files.iter().enumerate() {
         let img = image::open(f).map_err(|e| Error::image(f, e.to_string()))?;
-        let img = img.thumbnail(BRIGHTON_MAX_SIDE, BRIGHTON_MAX_SIDE).to_rgb8();
+        let img = img
+            .thumbnail(BRIGHTON_MAX_SIDE, BRIGHTON_MAX_SIDE)
+            .to_rgb8();
         let (w, h) = (img.width() as usize, img.height() as usize);
         let clean = Frame::from_u8(w, h, 3, img.as_raw())?;
         let r = skyloc_core::raster::Raster::new(w, h, 3, img.into_raw())?;
@@ -210,7 +212,9 @@ mod tests {
         let mut rng = SplitMix64::new(2);
         let mut pairs = Vec::new();
         for _ in 0..2 {
-            let clean: Vec<f32> = (0..3 * 24 * 20).map(|_| 0.2 + 0.6 * rng.uniform() as f32).collect();
+            let clean: Vec<f32> = (0..3 * 24 * 20)
+                .map(|_| 0.2 + 0.6 * rng.uniform() as f32)
+                .collect();
             let clean = Frame::new(24, 20, 3, clean).unwrap();
             let low = Frame {
                 data: clean.data.iter().map(|v| v * 0.2).collect(),

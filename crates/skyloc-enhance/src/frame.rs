@@ -47,9 +47,16 @@ impl Frame {
             ));
         }
         if width == 0 || height == 0 {
-            return Err(Error::param("frame", format!("empty image {width} x {height}")));
+            return Err(Error::param(
+                "frame",
+                format!("empty image {width} x {height}"),
+            ));
         }
-        if width.checked_mul(height).and_then(|p| p.checked_mul(channels)) != Some(data.len()) {
+        if width
+            .checked_mul(height)
+            .and_then(|p| p.checked_mul(channels))
+            != Some(data.len())
+        {
             return Err(Error::param(
                 "frame",
                 format!("{} samples for {width} x {height} x {channels}", data.len()),
@@ -206,16 +213,12 @@ pub fn read_image(path: &Path) -> Result<(Frame, BitDepth)> {
             Frame::from_u8(w, h, 3, img.to_rgb8().as_raw())?,
             BitDepth::Eight,
         ),
-        DynamicImage::ImageLuma16(b) => {
-            (Frame::from_u16(w, h, 1, b.as_raw())?, BitDepth::Sixteen)
-        }
+        DynamicImage::ImageLuma16(b) => (Frame::from_u16(w, h, 1, b.as_raw())?, BitDepth::Sixteen),
         DynamicImage::ImageLumaA16(_) => (
             Frame::from_u16(w, h, 1, img.to_luma16().as_raw())?,
             BitDepth::Sixteen,
         ),
-        DynamicImage::ImageRgb16(b) => {
-            (Frame::from_u16(w, h, 3, b.as_raw())?, BitDepth::Sixteen)
-        }
+        DynamicImage::ImageRgb16(b) => (Frame::from_u16(w, h, 3, b.as_raw())?, BitDepth::Sixteen),
         DynamicImage::ImageRgba16(_) => (
             Frame::from_u16(w, h, 3, img.to_rgb16().as_raw())?,
             BitDepth::Sixteen,
@@ -251,18 +254,18 @@ pub fn write_image(path: &Path, frame: &Frame, depth: BitDepth) -> Result<()> {
     let (w, h) = (frame.width as u32, frame.height as u32);
     let bad = || Error::image(path, "internal: buffer size");
     let img: DynamicImage = match (frame.channels, depth) {
-        (1, BitDepth::Eight) => {
-            ImageBuffer::<Luma<u8>, _>::from_raw(w, h, frame.to_u8()).ok_or_else(bad)?.into()
-        }
-        (1, BitDepth::Sixteen) => {
-            ImageBuffer::<Luma<u16>, _>::from_raw(w, h, frame.to_u16()).ok_or_else(bad)?.into()
-        }
-        (_, BitDepth::Eight) => {
-            ImageBuffer::<Rgb<u8>, _>::from_raw(w, h, frame.to_u8()).ok_or_else(bad)?.into()
-        }
-        (_, BitDepth::Sixteen) => {
-            ImageBuffer::<Rgb<u16>, _>::from_raw(w, h, frame.to_u16()).ok_or_else(bad)?.into()
-        }
+        (1, BitDepth::Eight) => ImageBuffer::<Luma<u8>, _>::from_raw(w, h, frame.to_u8())
+            .ok_or_else(bad)?
+            .into(),
+        (1, BitDepth::Sixteen) => ImageBuffer::<Luma<u16>, _>::from_raw(w, h, frame.to_u16())
+            .ok_or_else(bad)?
+            .into(),
+        (_, BitDepth::Eight) => ImageBuffer::<Rgb<u8>, _>::from_raw(w, h, frame.to_u8())
+            .ok_or_else(bad)?
+            .into(),
+        (_, BitDepth::Sixteen) => ImageBuffer::<Rgb<u16>, _>::from_raw(w, h, frame.to_u16())
+            .ok_or_else(bad)?
+            .into(),
     };
     let mut buf = std::io::Cursor::new(Vec::new());
     img.write_to(&mut buf, format)
@@ -292,7 +295,11 @@ mod tests {
             let (g, gd) = read_image(&p).unwrap();
             assert_eq!(gd, d);
             assert_eq!(g.channels, c);
-            let tol = if d == BitDepth::Eight { 0.5 / 255.0 } else { 0.5 / 65535.0 };
+            let tol = if d == BitDepth::Eight {
+                0.5 / 255.0
+            } else {
+                0.5 / 65535.0
+            };
             for (a, b) in f.data.iter().zip(&g.data) {
                 assert!((a - b).abs() <= tol + 1e-7);
             }
@@ -307,7 +314,12 @@ mod tests {
         let e = read_image(&p).unwrap_err().to_string();
         assert!(e.contains("junk.png"), "{e}");
         let missing = dir.path().join("missing.png");
-        assert!(read_image(&missing).unwrap_err().to_string().contains("missing.png"));
+        assert!(
+            read_image(&missing)
+                .unwrap_err()
+                .to_string()
+                .contains("missing.png")
+        );
         // A truncated PNG.
         let f = Frame::new(8, 8, 3, vec![0.5; 192]).unwrap();
         let good = dir.path().join("good.png");
@@ -315,7 +327,12 @@ mod tests {
         let bytes = std::fs::read(&good).unwrap();
         let cut = dir.path().join("cut.png");
         std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
-        assert!(read_image(&cut).unwrap_err().to_string().contains("cut.png"));
+        assert!(
+            read_image(&cut)
+                .unwrap_err()
+                .to_string()
+                .contains("cut.png")
+        );
         assert!(Frame::new(2, 2, 2, vec![0.0; 8]).is_err());
     }
 }

@@ -67,7 +67,10 @@ fn box_mean(x: &CTensor) -> Result<CTensor> {
     let (_, _, h, w) = x.dims4().map_err(c)?;
     let k = SSIM_WINDOW;
     if h < k || w < k {
-        return Err(Error::param("loss", format!("{h} x {w} is below the SSIM window {k}")));
+        return Err(Error::param(
+            "loss",
+            format!("{h} x {w} is below the SSIM window {k}"),
+        ));
     }
     let mut sx = x.narrow(3, 0, w - k + 1).map_err(c)?;
     for i in 1..k {
@@ -110,8 +113,18 @@ fn gradient_l1(a: &CTensor, b: &CTensor) -> Result<CTensor> {
     let dy = |t: &CTensor| -> Result<CTensor> {
         (t.narrow(2, 1, h - 1).map_err(c)? - t.narrow(2, 0, h - 1).map_err(c)?).map_err(c)
     };
-    let lx = (dx(a)? - dx(b)?).map_err(c)?.abs().map_err(c)?.mean_all().map_err(c)?;
-    let ly = (dy(a)? - dy(b)?).map_err(c)?.abs().map_err(c)?.mean_all().map_err(c)?;
+    let lx = (dx(a)? - dx(b)?)
+        .map_err(c)?
+        .abs()
+        .map_err(c)?
+        .mean_all()
+        .map_err(c)?;
+    let ly = (dy(a)? - dy(b)?)
+        .map_err(c)?
+        .abs()
+        .map_err(c)?
+        .mean_all()
+        .map_err(c)?;
     (lx + ly).map_err(c)
 }
 
@@ -129,7 +142,12 @@ pub fn multiscale_gradient(a: &CTensor, b: &CTensor) -> Result<CTensor> {
 
 /// The weighted loss of `pred` against `target` (`[N,3,H,W]`, H, W >= 16).
 pub fn loss(pred: &CTensor, target: &CTensor, w: &LossWeights) -> Result<LossParts> {
-    let l1 = (pred - target).map_err(c)?.abs().map_err(c)?.mean_all().map_err(c)?;
+    let l1 = (pred - target)
+        .map_err(c)?
+        .abs()
+        .map_err(c)?
+        .mean_all()
+        .map_err(c)?;
     let s = ssim(pred, target)?;
     let g = multiscale_gradient(pred, target)?;
     let total = ((l1.affine(w.l1, 0.0).map_err(c)? + s.affine(-w.ssim, w.ssim).map_err(c)?)
@@ -137,7 +155,10 @@ pub fn loss(pred: &CTensor, target: &CTensor, w: &LossWeights) -> Result<LossPar
         + g.affine(w.gradient, 0.0).map_err(c)?)
     .map_err(c)?;
     let scalar = |t: &CTensor| -> Result<f64> {
-        t.to_dtype(candle_core::DType::F64).map_err(c)?.to_scalar::<f64>().map_err(c)
+        t.to_dtype(candle_core::DType::F64)
+            .map_err(c)?
+            .to_scalar::<f64>()
+            .map_err(c)
     };
     Ok(LossParts {
         l1: scalar(&l1)?,
@@ -196,7 +217,11 @@ mod tests {
                 n += 1.0;
             }
         }
-        assert!((f64::from(got) - sum / n).abs() < 1e-4, "{got} vs {}", sum / n);
+        assert!(
+            (f64::from(got) - sum / n).abs() < 1e-4,
+            "{got} vs {}",
+            sum / n
+        );
         let same: f32 = ssim(&ta, &ta).unwrap().to_scalar().unwrap();
         assert!((same - 1.0).abs() < 1e-5);
     }

@@ -240,10 +240,21 @@ mod tests {
     fn contract_check_rejects_other_models() {
         let mut c = contract(&EnhanceNetParams::default());
         c.task = "embed".into();
-        assert!(check_contract(&c, "m").unwrap_err().to_string().contains("embed"));
+        assert!(
+            check_contract(&c, "m")
+                .unwrap_err()
+                .to_string()
+                .contains("embed")
+        );
         let mut c = contract(&EnhanceNetParams::default());
         c.inputs[0].shape[1] = Dim::Fixed(1);
         assert!(check_contract(&c, "m").is_err());
-        assert!(build(&EnhanceNetParams { channels: [0, 1, 1], seed: 0 }).is_err());
+        assert!(
+            build(&EnhanceNetParams {
+                channels: [0, 1, 1],
+                seed: 0
+            })
+            .is_err()
+        );
     }
 }

@@ -187,7 +187,8 @@ fn run(
     let trained = model.to_graph()?;
     let onnx = run_dir.join(ONNX_FILE);
     skyloc_nn::onnx::write_onnx(&trained, &onnx)?;
-    let config = serde_json::to_vec_pretty(params).map_err(|e| Error::param("config", e.to_string()))?;
+    let config =
+        serde_json::to_vec_pretty(params).map_err(|e| Error::param("config", e.to_string()))?;
     skyloc_core::fsutil::write_bytes_atomic(&run_dir.join(CONFIG_FILE), &config)?;
     // Evaluate the exported file (what ships), not the candle graph.
     let m = Model::load(&onnx, &InferOptions::default())?;
