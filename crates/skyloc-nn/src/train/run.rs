@@ -122,7 +122,9 @@ impl TrainConfig {
         }
         let a = self.adamw;
         let beta_ok = (0.0..1.0).contains(&a.beta1) && (0.0..1.0).contains(&a.beta2);
-        if !beta_ok || !(a.eps > 0.0) || !(a.weight_decay >= 0.0) {
+        let eps_ok = a.eps.is_finite() && a.eps > 0.0;
+        let wd_ok = a.weight_decay.is_finite() && a.weight_decay >= 0.0;
+        if !(beta_ok && eps_ok && wd_ok) {
             return Err(Error::Param {
                 name: "adamw",
                 reason: format!("{a:?}"),
@@ -660,6 +662,47 @@ mod tests {
                 &mut |_| {}
             )
             .is_err()
+        );
+    }
+
+    /// Step time of a toy 3-conv net (4x3x64x64, AdamW). Run with
+    /// `cargo test --release -p skyloc-nn --lib train_bench -- --ignored --nocapture`.
+    #[test]
+    #[ignore = "benchmark"]
+    fn train_bench_toy_three_conv_step() {
+        let mut b = GraphBuilder::new("toy", 1, contract());
+        let x = b.input("x", 3);
+        let c1 = b.conv("c1", &x, 16, 3, 1, 1, true);
+        let r1 = b.relu("r1", &c1);
+        let c2 = b.conv("c2", &r1, 16, 3, 1, 1, true);
+        let r2 = b.relu("r2", &c2);
+        let c3 = b.conv("c3", &r2, 3, 3, 1, 1, true);
+        b.output(&c3);
+        let mut m = CandleGraph::new(&b.finish().unwrap()).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let steps = 30;
+        let cfg = TrainConfig {
+            steps,
+            batch_size: 4,
+            checkpoint_every: 0,
+            log_every: 0,
+            ..TrainConfig::default()
+        };
+        let mut step = |m: &CandleGraph, _k: u64, r: &mut SplitMix64| {
+            let n = 4 * 3 * 64 * 64;
+            let data: Vec<f32> = (0..n).map(|_| r.uniform() as f32).collect();
+            let x = CTensor::from_vec(data, (4, 3, 64, 64), &Device::Cpu).tr()?;
+            let y = m.forward(std::slice::from_ref(&x), true)?;
+            let loss = (&y[0] - &x).tr()?.sqr().tr()?.mean_all().tr()?;
+            Ok(StepOutput {
+                loss,
+                metrics: BTreeMap::new(),
+            })
+        };
+        let rep = train(&mut m, &cfg, dir.path(), &mut step, &mut |_| {}).unwrap();
+        println!(
+            "toy 3-conv train step (4x3x64x64, AdamW, incl. batch generation): {:.1} ms",
+            rep.seconds * 1000.0 / steps as f64
         );
     }
 }
