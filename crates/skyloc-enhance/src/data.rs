@@ -355,7 +355,7 @@ mod tests {
             width: 32,
             height: 24,
             scene_size_m: 500.0,
-            scene_gsd: 2.0,
+            scene_gsd: 1.0,
             ..DataParams::default()
         };
         let a = PairedSet::load_or_render(&p, dir.path()).unwrap();

@@ -125,7 +125,7 @@ fn nn(e: Error) -> skyloc_nn::Error {
 pub fn train_enhancer(
     params: &TrainEnhanceParams,
     run_dir: &Path,
-    progress: &mut dyn FnMut(&LogRecord),
+    progress: &mut (dyn FnMut(&LogRecord) + Send),
 ) -> Result<TrainEnhanceReport> {
     if params.crop < 16 || params.crop % crate::model::MULTIPLE_OF != 0 {
         return Err(Error::param(
@@ -147,7 +147,7 @@ pub fn train_enhancer(
 fn run(
     params: &TrainEnhanceParams,
     run_dir: &Path,
-    progress: &mut dyn FnMut(&LogRecord),
+    progress: &mut (dyn FnMut(&LogRecord) + Send),
 ) -> Result<TrainEnhanceReport> {
     let set = PairedSet::load_or_render(&params.data, &run_dir.join(DATA_DIR))?;
     let mut graph = build(&params.net)?;
