@@ -145,8 +145,8 @@ pub fn clahe_plane(plane: &[u8], w: usize, h: usize, p: &ClaheParams) -> Result<
                 for v in &mut hist {
                     *v += batch;
                 }
-                if residual != 0 {
-                    let step = (BINS / residual).max(1);
+                if let Some(step) = BINS.checked_div(residual) {
+                    let step = step.max(1);
                     let mut i = 0;
                     while i < BINS && residual > 0 {
                         hist[i] += 1;

@@ -73,7 +73,7 @@ impl EnhanceParams {
                 format!("{} must be >= 0", self.gate_luminance),
             ));
         }
-        if self.tile < MIN_TILE || self.tile % model::MULTIPLE_OF != 0 {
+        if self.tile < MIN_TILE || !self.tile.is_multiple_of(model::MULTIPLE_OF) {
             return Err(Error::param(
                 "tile",
                 format!(
@@ -221,9 +221,9 @@ pub fn enhance_with(
                 });
             }
             tiles += 1;
-            for y in 0..th {
-                for x in 0..tw {
-                    let wgt = wy[y] * wx[x];
+            for (y, &wyv) in wy.iter().enumerate().take(th) {
+                for (x, &wxv) in wx.iter().enumerate().take(tw) {
+                    let wgt = wyv * wxv;
                     let p = (y0 + y) * pw + x0 + x;
                     wsum[p] += wgt;
                     for c in 0..RGB {

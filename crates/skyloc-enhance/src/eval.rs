@@ -107,11 +107,14 @@ pub fn evaluate(set: &str, pairs: &[(Frame, Frame)], methods: &[Method<'_>]) -> 
     })
 }
 
+/// An image-to-image method under evaluation.
+pub type FrameFn<'a> = dyn Fn(&Frame) -> Result<Frame> + Sync + 'a;
+
 /// Identity, adaptive gamma, fixed gamma and CLAHE, plus `model` when given.
 pub fn evaluate_with_baselines(
     set: &str,
     pairs: &[(Frame, Frame)],
-    model: Option<&(dyn Fn(&Frame) -> Result<Frame> + Sync)>,
+    model: Option<&FrameFn<'_>>,
 ) -> Result<EvalTable> {
     let identity = |f: &Frame| Ok(f.clone());
     let gamma = |f: &Frame| adaptive_gamma(f, DEFAULT_GAMMA_TARGET);

@@ -99,7 +99,7 @@ pub fn contract(params: &EnhanceNetParams) -> ModelContract {
 
 /// Builds the network with seeded initial parameters.
 pub fn build(params: &EnhanceNetParams) -> Result<Graph> {
-    if params.channels.iter().any(|&c| c == 0) {
+    if params.channels.contains(&0) {
         return Err(Error::param(
             "enhance_net.channels",
             format!("{:?} must all be positive", params.channels),

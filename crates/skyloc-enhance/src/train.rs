@@ -127,7 +127,7 @@ pub fn train_enhancer(
     run_dir: &Path,
     progress: &mut (dyn FnMut(&LogRecord) + Send),
 ) -> Result<TrainEnhanceReport> {
-    if params.crop < 16 || params.crop % crate::model::MULTIPLE_OF != 0 {
+    if params.crop < 16 || !params.crop.is_multiple_of(crate::model::MULTIPLE_OF) {
         return Err(Error::param(
             "crop",
             format!("{} must be a multiple of 4 and at least 16", params.crop),

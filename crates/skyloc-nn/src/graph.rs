@@ -363,6 +363,8 @@ impl GraphBuilder {
     }
 
     /// Convolution with `padding = kernel / 2` ("same" for odd kernels at stride 1).
+    // The arguments mirror a conv layer's hyper-parameters one to one.
+    #[allow(clippy::too_many_arguments)]
     pub fn conv(
         &mut self,
         name: &str,

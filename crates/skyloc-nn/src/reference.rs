@@ -113,7 +113,7 @@ pub fn run(graph: &Graph, inputs: &[Tensor]) -> Result<Vec<Tensor>> {
             Op::Upsample2x => upsample2x(graph, x)?,
             Op::Flatten => {
                 let n = x.shape.first().copied().unwrap_or(1);
-                let f = if n == 0 { 0 } else { x.len() / n };
+                let f = x.len().checked_div(n).unwrap_or(0);
                 Tensor::new(vec![n, f], x.data.clone())?
             }
             Op::Gemm { weight, bias } => {
@@ -416,7 +416,7 @@ mod tests {
         w.data[3 * 9 + 4] = 1.0; // out 1 <- in 1 centre ([1, 1, 1, 1])
         let g = b.finish().unwrap();
         let input = Tensor::new(vec![1, 2, 3, 4], (0..24).map(|v| v as f32).collect()).unwrap();
-        let out = run(&g, &[input.clone()]).unwrap();
+        let out = run(&g, std::slice::from_ref(&input)).unwrap();
         assert_eq!(out[0], input);
         assert_eq!(out[1].shape, vec![1, 2, 6, 8]);
         // Corners are clamped copies; the value between samples 0 and 1 at 0.25 / 0.75.
