@@ -354,7 +354,7 @@ fn bench_io(
     venv: &Path,
     install_peers: bool,
 ) -> anyhow::Result<()> {
-    let bin = build_skyloc()?;
+    let bin = build_skyloc(crate::Profile::Release)?;
     let dir = workspace_root()
         .join("target")
         .join("skyloc")

@@ -41,7 +41,7 @@ fn abs(p: &Path) -> PathBuf {
 }
 
 pub fn run(args: &BuildDatasetArgs) -> anyhow::Result<PathBuf> {
-    let bin = build_skyloc()?;
+    let bin = build_skyloc(crate::Profile::Release)?;
     let out = abs(&args.out);
     let flight = match (&args.flight, &args.odm) {
         (Some(f), _) => abs(f),

@@ -212,7 +212,7 @@ fn p(path: &Path) -> String {
 
 /// `cargo xtask eval`.
 pub fn run(args: EvalArgs) -> anyhow::Result<()> {
-    let bin = build_skyloc()?;
+    let bin = build_skyloc(crate::Profile::Release)?;
     let out = if args.out.is_absolute() {
         args.out.clone()
     } else {

@@ -62,12 +62,27 @@ pub fn workspace_root() -> PathBuf {
         .unwrap_or_else(|| PathBuf::from("."))
 }
 
-/// Build the `skyloc` binary in release mode and return its path.
-pub fn build_skyloc() -> anyhow::Result<PathBuf> {
+/// How to build the `skyloc` binary.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Profile {
+    /// The dev profile over the whole workspace: dependencies at opt-level
+    /// 3 (root Cargo.toml), our crates at 1, and the same feature
+    /// unification as `cargo test --workspace`, so after the tests (or
+    /// before them) nothing is compiled twice. Used by `demo`, which mostly
+    /// checks that the pipeline runs.
+    Dev,
+    /// `--release`: for benchmarks and long dataset builds.
+    Release,
+}
+
+/// Build the `skyloc` binary and return its path.
+pub fn build_skyloc(profile: Profile) -> anyhow::Result<PathBuf> {
     let root = workspace_root();
-    let status = Command::new(env!("CARGO"))
-        .current_dir(&root)
-        .args([
+    let args: &[&str] = match profile {
+        // `--tests` turns on the dev-dependencies, whose features take part
+        // in unification: without it, cargo would rebuild tract and candle.
+        Profile::Dev => &["build", "--quiet", "--workspace", "--bins", "--tests"],
+        Profile::Release => &[
             "build",
             "--release",
             "--quiet",
@@ -75,7 +90,11 @@ pub fn build_skyloc() -> anyhow::Result<PathBuf> {
             "skyloc-cli",
             "--bin",
             "skyloc",
-        ])
+        ],
+    };
+    let status = Command::new(env!("CARGO"))
+        .current_dir(&root)
+        .args(args)
         .status()
         .context("running cargo build")?;
     if !status.success() {
@@ -84,7 +103,11 @@ pub fn build_skyloc() -> anyhow::Result<PathBuf> {
     let target = std::env::var_os("CARGO_TARGET_DIR")
         .map(PathBuf::from)
         .unwrap_or_else(|| root.join("target"));
-    Ok(target.join("release").join("skyloc"))
+    let dir = match profile {
+        Profile::Dev => "debug",
+        Profile::Release => "release",
+    };
+    Ok(target.join(dir).join("skyloc"))
 }
 
 /// Run `skyloc` with `args`, failing when it fails.
@@ -104,7 +127,7 @@ pub fn skyloc(bin: &Path, args: &[&str]) -> anyhow::Result<()> {
 const DEMO_FRAMES: &str = "40";
 
 fn demo(out: &Path) -> anyhow::Result<()> {
-    let bin = build_skyloc()?;
+    let bin = build_skyloc(Profile::Dev)?;
     let out = if out.is_absolute() {
         out.to_path_buf()
     } else {
@@ -139,6 +162,18 @@ fn demo(out: &Path) -> anyhow::Result<()> {
     skyloc(
         &bin,
         &["dataset", "build", &flight_s, "-o", &dataset_s, "--quiet"],
+    )?;
+    // The shipped low-light enhancer on the flight's night variants.
+    let night = flight.join("variants").join("night");
+    let enhanced = out.join("night-enhanced");
+    skyloc(
+        &bin,
+        &[
+            "enhance",
+            &night.to_string_lossy(),
+            "-o",
+            &enhanced.to_string_lossy(),
+        ],
     )?;
     eprintln!("demo outputs are in {}", out.display());
     Ok(())

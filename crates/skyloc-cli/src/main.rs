@@ -4,6 +4,7 @@
 //! line on stderr naming the file and the problem).
 
 mod dataset;
+mod embed;
 mod enhance;
 mod eval;
 mod generate;
@@ -80,6 +81,8 @@ enum Command {
     /// Enhance low-light images (file or folder -> folder); --evaluate
     /// prints PSNR/SSIM of the model and the baselines.
     Enhance(enhance::EnhanceArgs),
+    /// Global descriptors of images with an EffiVGG model (.npy + names).
+    Embed(embed::EmbedArgs),
     /// Train the learned stages (CPU).
     #[command(subcommand)]
     Train(train::TrainCommand),
@@ -191,6 +194,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Merge(args) => register::merge_cmd(args)?,
         Command::Eval(cmd) => eval::run(cmd)?,
         Command::Enhance(args) => enhance::run(args)?,
+        Command::Embed(args) => embed::run(args)?,
         Command::Train(cmd) => train::run(cmd)?,
         Command::BenchRead { file, repeat } => bench_read(&file, repeat)?,
     }

@@ -3,7 +3,9 @@
 //! threads, plus the baselines.
 //!
 //! `cargo run --release -p skyloc-enhance --example bench_enhance
-//! [--features onnxruntime]`.
+//! [--features onnxruntime] [-- MODEL.onnx]` (default: the shipped model).
+//! The dev profile builds the dependencies (tract, ort) at opt-level 3, so
+//! `target/debug/examples/bench_enhance` measures the same kernels.
 
 use std::time::Instant;
 
@@ -29,6 +31,7 @@ fn time(mut f: impl FnMut() -> Result<()>) -> Result<f64> {
 }
 
 fn main() -> Result<()> {
+    let model = std::env::args().nth(1).map(std::path::PathBuf::from);
     let mut rng = SplitMix64::new(1);
     let data = (0..WIDTH * HEIGHT * 3)
         .map(|_| 0.15 * rng.uniform() as f32)
@@ -50,7 +53,11 @@ fn main() -> Result<()> {
                 threads,
                 ..InferOptions::default()
             };
-            let enh = match Enhancer::builtin(&opts, params.clone()) {
+            let loaded = match &model {
+                Some(p) => Enhancer::load(p, &opts, params.clone()),
+                None => Enhancer::builtin(&opts, params.clone()),
+            };
+            let enh = match loaded {
                 Ok(e) => e,
                 Err(e) => {
                     println!("{b:?} {threads} threads: skipped ({e})");

@@ -356,6 +356,8 @@ mod tests {
             height: 24,
             scene_size_m: 500.0,
             scene_gsd: 1.0,
+            // Low enough that the footprint margin leaves room in 500 m.
+            altitude_agl_range: [40.0, 80.0],
             ..DataParams::default()
         };
         let a = PairedSet::load_or_render(&p, dir.path()).unwrap();

@@ -456,10 +456,6 @@ mod tests {
 
     #[test]
     fn the_builtin_model_loads_and_brightens() {
-        if BUILTIN_MODEL.is_empty() {
-            eprintln!("skipped: model/enhance.onnx is still the empty placeholder");
-            return;
-        }
         let enh = Enhancer::builtin(&InferOptions::default(), EnhanceParams::default()).unwrap();
         let f = random_frame(32, 24, 3, 0.1, 6);
         let (out, rep) = enh.enhance(&f).unwrap();
@@ -468,6 +464,16 @@ mod tests {
         let grey = f.to_grey();
         let (g, _) = enh.enhance(&grey).unwrap();
         assert_eq!(g.channels, 1);
-        assert!(serde_json::from_str::<serde_json::Value>(BUILTIN_METRICS).is_ok());
+        // The shipped metrics are the training command's output, and the
+        // model they describe beats every baseline on PSNR and SSIM.
+        let m: serde_json::Value = serde_json::from_str(BUILTIN_METRICS).unwrap();
+        let table: crate::eval::EvalTable = serde_json::from_value(m["heldout"].clone()).unwrap();
+        assert!(table.beats_all("model"), "{}", table.markdown());
+        let c: serde_json::Value = serde_json::from_str(BUILTIN_CONFIG).unwrap();
+        assert!(c["train"]["steps"].as_u64().unwrap() > 0);
+        assert_eq!(
+            enh.model.contract().extra["trained_by"],
+            serde_json::json!("skyloc train enhance")
+        );
     }
 }

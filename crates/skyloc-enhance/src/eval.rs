@@ -1,8 +1,9 @@
 //! Evaluation: PSNR and SSIM (skyloc-metrics) of identity, the baselines
-//! and the model on held-out pairs; no-reference SNR before/after.
+//! and the model on held-out pairs; no-reference SNR and noise sigma
+//! (Immerkaer) before/after.
 
 use serde::{Deserialize, Serialize};
-use skyloc_metrics::image::{psnr, snr_db, ssim};
+use skyloc_metrics::image::{noise_sigma, psnr, snr_db, ssim};
 
 use crate::baseline::{ClaheParams, DEFAULT_GAMMA_TARGET, adaptive_gamma, clahe, fixed_gamma};
 use crate::frame::Frame;
@@ -24,6 +25,9 @@ pub struct MethodScore {
     pub ssim: f64,
     /// Mean no-reference luminance SNR of the output, dB.
     pub snr_db: f64,
+    /// Mean no-reference noise sigma of the output luminance (Immerkaer,
+    /// [`skyloc_metrics::image::noise_sigma`]), in `[0, 1]` units.
+    pub noise_sigma: f64,
     /// Mean luminance of the output.
     pub mean_luminance: f64,
 }
@@ -59,13 +63,13 @@ impl EvalTable {
     /// A Markdown table.
     pub fn markdown(&self) -> String {
         let mut s = format!(
-            "{} ({} pairs)\n\n| method | PSNR dB | SSIM | SNR dB | mean Y |\n|---|---|---|---|---|\n",
+            "{} ({} pairs)\n\n| method | PSNR dB | SSIM | SNR dB | noise sigma | mean Y |\n|---|---|---|---|---|---|\n",
             self.set, self.frames
         );
         for r in &self.rows {
             s.push_str(&format!(
-                "| {} | {:.2} | {:.4} | {:.2} | {:.3} |\n",
-                r.method, r.psnr_db, r.ssim, r.snr_db, r.mean_luminance
+                "| {} | {:.2} | {:.4} | {:.2} | {:.4} | {:.3} |\n",
+                r.method, r.psnr_db, r.ssim, r.snr_db, r.noise_sigma, r.mean_luminance
             ));
         }
         s
@@ -82,13 +86,14 @@ pub fn evaluate(set: &str, pairs: &[(Frame, Frame)], methods: &[Method<'_>]) -> 
     }
     let mut rows = Vec::new();
     for (name, f) in methods {
-        let (mut p, mut s, mut n, mut y) = (0.0, 0.0, 0.0, 0.0);
+        let (mut p, mut s, mut n, mut z, mut y) = (0.0, 0.0, 0.0, 0.0, 0.0);
         for (low, clean) in pairs {
             let out = f(low)?;
             let (a, b) = (out.to_metrics()?, clean.to_metrics()?);
             p += psnr(&a, &b, RANGE)?.min(PSNR_CAP_DB);
             s += ssim(&a, &b, RANGE)?.channel_mean;
             n += snr_db(&a)?;
+            z += noise_sigma(&a)?;
             y += f64::from(out.mean_luminance());
         }
         let k = pairs.len() as f64;
@@ -97,6 +102,7 @@ pub fn evaluate(set: &str, pairs: &[(Frame, Frame)], methods: &[Method<'_>]) -> 
             psnr_db: p / k,
             ssim: s / k,
             snr_db: n / k,
+            noise_sigma: z / k,
             mean_luminance: y / k,
         });
     }

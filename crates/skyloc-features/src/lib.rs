@@ -4,12 +4,22 @@
 //!   with spatial attention) and its re-parameterisation into a deploy graph.
 //! - [`sampler`]: the mutually exclusive batch sampler.
 //! - [`retrieve`]: image preprocessing and top-K retrieval.
-//! - `loss.rs` (candle, needs the candle-core dependency and `pub mod loss;`): weighted InfoNCE and CLDP.
+//! - [`loss`] (candle): weighted InfoNCE and CLDP.
+//! - [`data`]: a skyloc-dataset folder (drone frames, tiles, pair JSONs)
+//!   in memory.
+//! - [`train`]: the training run (`skyloc train features`), the export of
+//!   the fused and multi-branch models, and the retrieval evaluation.
+//!
+//! Frames: images are row-major RGB, `[N, 3, H, W]` tensors; tile and drone
+//! locations are in the dataset's loc frame (metres, see skyloc-dataset).
 #![deny(missing_docs)]
 
+pub mod data;
+pub mod error;
 pub mod loss;
 pub mod model;
 pub mod retrieve;
 pub mod sampler;
+pub mod train;
 
-pub use skyloc_nn::{Error, Result};
+pub use error::{Error, Result};

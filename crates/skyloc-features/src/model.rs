@@ -38,9 +38,10 @@
 use serde::{Deserialize, Serialize};
 use skyloc_nn::contract::CONTRACT_VERSION;
 use skyloc_nn::{
-    Dim, Error, Graph, GraphBuilder, ModelContract, Normalisation, Op, Result, Tensor, TensorSpec,
-    Value,
+    Dim, Graph, GraphBuilder, ModelContract, Normalisation, Op, Tensor, TensorSpec, Value,
 };
+
+use crate::{Error, Result};
 
 /// Number of backbone stages.
 pub const STAGES: usize = 4;
@@ -263,7 +264,7 @@ pub fn build_train(params: &EffiVggParams, seed: u64) -> Result<Graph> {
         x = block_tail(&mut b, &spec, &s);
     }
     head(&mut b, params, &x);
-    b.finish()
+    Ok(b.finish()?)
 }
 
 /// The deploy graph skeleton (fused blocks), parameters not yet filled in.
@@ -283,7 +284,7 @@ fn build_deploy_skeleton(params: &EffiVggParams) -> Result<Graph> {
         x = block_tail(&mut b, &spec, &s);
     }
     head(&mut b, params, &x);
-    b.finish()
+    Ok(b.finish()?)
 }
 
 /// A branch kernel with its BN folded in, as f64 `[out, in/groups, 3, 3]`

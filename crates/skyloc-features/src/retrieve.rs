@@ -74,7 +74,7 @@ pub fn preprocess(img: &RgbImage<'_>, size: usize, norm: &Normalisation) -> Resu
             }
         }
     }
-    Tensor::new(vec![1, RGB, size, size], out)
+    Ok(Tensor::new(vec![1, RGB, size, size], out)?)
 }
 
 /// One retrieval hit.

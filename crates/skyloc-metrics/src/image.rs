@@ -1,6 +1,6 @@
 //! Image quality: PSNR, SSIM (Wang et al. 2004 / scikit-image with
-//! `gaussian_weights=True, sigma=1.5, use_sample_covariance=False`), and a
-//! no-reference SNR.
+//! `gaussian_weights=True, sigma=1.5, use_sample_covariance=False`), and
+//! two no-reference statistics: the SNR and Immerkaer's noise sigma.
 
 use serde::Serialize;
 
@@ -208,6 +208,38 @@ pub fn snr_db(img: &Image) -> Result<f64> {
     Ok(20.0 * (mean / std).log10())
 }
 
+/// Immerkaer's Laplacian-difference kernel (3 x 3, row-major): it cancels
+/// any locally planar signal, leaving mostly noise.
+pub const IMMERKAER_KERNEL: [f64; 9] = [1.0, -2.0, 1.0, -2.0, 4.0, -2.0, 1.0, -2.0, 1.0];
+
+/// No-reference noise standard deviation of the luminance (J. Immerkaer,
+/// "Fast noise variance estimation", CVIU 64(2), 1996):
+/// `sigma = sqrt(pi / 2) / (6 (W - 2) (H - 2)) * sum |I * N|` over the
+/// interior pixels, `N` = [`IMMERKAER_KERNEL`]. In the image's units; for
+/// i.i.d. Gaussian noise on a smooth image it estimates the noise sigma.
+pub fn noise_sigma(img: &Image) -> Result<f64> {
+    let (w, h) = (img.width, img.height);
+    if w < 3 || h < 3 {
+        return Err(Error::invalid(format!(
+            "noise_sigma needs at least 3 x 3 pixels, got {w} x {h}"
+        )));
+    }
+    let l = luminance(img);
+    let mut sum = 0.0;
+    for y in 1..h - 1 {
+        for x in 1..w - 1 {
+            let mut acc = 0.0;
+            for dy in 0..3 {
+                for dx in 0..3 {
+                    acc += IMMERKAER_KERNEL[dy * 3 + dx] * l[(y + dy - 1) * w + x + dx - 1];
+                }
+            }
+            sum += acc.abs();
+        }
+    }
+    Ok((std::f64::consts::PI / 2.0).sqrt() * sum / (6.0 * ((w - 2) * (h - 2)) as f64))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -273,5 +305,36 @@ mod tests {
         // values 10 and 30 in equal numbers: mean 20, std 10 -> 20 log10(2)
         let a = ramp(4, 4, 1, |x, _, _| if x % 2 == 0 { 10.0 } else { 30.0 });
         assert!((snr_db(&a).unwrap() - 20.0 * 2f64.log10()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn noise_sigma_recovers_gaussian_noise_on_a_plane() {
+        // A tilted plane (cancelled exactly by the kernel) plus N(0, 0.05^2)
+        // noise from a Box-Muller stream; the estimate is within 3 %.
+        let sigma = 0.05;
+        let mut state = 0x1234_5678_9abc_def0_u64;
+        let mut uniform = || {
+            // SplitMix64, independent of the crate under test.
+            state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = state;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (w, h) = (256, 256);
+        let mut d = Vec::with_capacity(w * h);
+        for y in 0..h {
+            for x in 0..w {
+                let (u1, u2) = (uniform().max(1e-300), uniform());
+                let n = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+                d.push(0.2 + 0.001 * x as f64 + 0.0005 * y as f64 + sigma * n);
+            }
+        }
+        let img = Image::new(w, h, 1, d).unwrap();
+        let est = noise_sigma(&img).unwrap();
+        assert!((est / sigma - 1.0).abs() < 0.03, "{est}");
+        let clean = ramp(32, 32, 3, |x, y, _| 0.1 * x as f64 + 0.2 * y as f64);
+        assert!(noise_sigma(&clean).unwrap() < 1e-12);
+        assert!(noise_sigma(&ramp(2, 5, 1, |_, _, _| 0.0)).is_err());
     }
 }

@@ -1129,6 +1129,7 @@ struct ImageJson {
     max: f64,
     conventions: BTreeMap<&'static str, &'static str>,
     snr_db: f64,
+    noise_sigma: f64,
     reference_snr_db: Option<f64>,
     psnr_db: Option<f64>,
     ssim: Option<skyloc_metrics::image::SsimReport>,
@@ -1136,12 +1137,13 @@ struct ImageJson {
 
 /// `skyloc eval image`.
 pub fn image(a: &ImageArgs) -> anyhow::Result<Report> {
-    use skyloc_metrics::image::{psnr, snr_db, ssim};
+    use skyloc_metrics::image::{noise_sigma, psnr, snr_db, ssim};
     if !(a.max.is_finite() && a.max > 0.0) {
         return Err(bad("--max must be a positive number"));
     }
     let img = load_image(&a.image)?;
     let snr = snr_db(&img).with_context(|| format!("image {}", a.image.display()))?;
+    let sigma = noise_sigma(&img).with_context(|| format!("image {}", a.image.display()))?;
     let (rsnr, ps, ss) = match &a.reference {
         Some(rp) => {
             let r = load_image(rp)?;
@@ -1164,6 +1166,10 @@ pub fn image(a: &ImageArgs) -> anyhow::Result<Report> {
             "snr",
             "no-reference 20 log10(mean / std) of the BT.601 luminance (population std)",
         ),
+        (
+            "noise",
+            "no-reference noise sigma of the luminance (Immerkaer 1996), in image units",
+        ),
     ]
     .into_iter()
     .collect();
@@ -1182,20 +1188,24 @@ pub fn image(a: &ImageArgs) -> anyhow::Result<Report> {
     );
     let _ = writeln!(
         md,
-        "| image | SNR (dB) | PSNR (dB) | SSIM (luminance) | SSIM (channel mean) |"
+        "| image | SNR (dB) | noise sigma | PSNR (dB) | SSIM (luminance) | SSIM (channel mean) |"
     );
-    let _ = writeln!(md, "|---|---|---|---|---|");
+    let _ = writeln!(md, "|---|---|---|---|---|---|");
     let opt = |v: Option<f64>, d: usize| v.map_or_else(|| "-".to_string(), |x| format!("{x:.d$}"));
     let _ = writeln!(
         md,
-        "| {} | {snr:.2} | {} | {} | {} |",
+        "| {} | {snr:.2} | {sigma:.4} | {} | {} | {} |",
         a.image.display(),
         opt(ps, 2),
         opt(ss.as_ref().map(|s| s.luminance), 4),
         opt(ss.as_ref().map(|s| s.channel_mean), 4)
     );
     if let (Some(rp), Some(v)) = (&a.reference, rsnr) {
-        let _ = writeln!(md, "| {} (reference) | {v:.2} | - | - | - |", rp.display());
+        let _ = writeln!(
+            md,
+            "| {} (reference) | {v:.2} | - | - | - | - |",
+            rp.display()
+        );
     }
     Report::new(
         "image",
@@ -1206,6 +1216,7 @@ pub fn image(a: &ImageArgs) -> anyhow::Result<Report> {
             max: a.max,
             conventions,
             snr_db: snr,
+            noise_sigma: sigma,
             reference_snr_db: rsnr,
             psnr_db: ps,
             ssim: ss,

@@ -73,6 +73,13 @@ impl CandleGraph {
         }
     }
 
+    /// The current value of parameter or buffer `name` (part of the
+    /// autograd graph: a loss may use parameters that no node reads, such
+    /// as a learnable temperature).
+    pub fn parameter(&self, name: &str) -> Result<&CTensor> {
+        self.var(name)
+    }
+
     fn var(&self, name: &str) -> Result<&CTensor> {
         self.vars
             .get(name)

@@ -105,6 +105,11 @@ impl AdamW {
             let Some(g) = grads.get(s.var.as_tensor()) else {
                 continue;
             };
+            // A parameter's gradient can still carry candle's op graph back
+            // to the forward activations (candle detaches the gradients of
+            // intermediate nodes only); keeping it in the moments would
+            // chain every step's graph to the next (memory grows per step).
+            let g = &g.detach();
             let m = ((&s.m * p.beta1).tr()? + (g * (1.0 - p.beta1)).tr()?).tr()?;
             let v = ((&s.v * p.beta2).tr()? + (g.sqr().tr()? * (1.0 - p.beta2)).tr()?).tr()?;
             let m_hat = (&m / bc1).tr()?;
@@ -113,8 +118,8 @@ impl AdamW {
             let decayed = (s.var.as_tensor() * (1.0 - lr * p.weight_decay)).tr()?;
             let next = (decayed - (update * lr).tr()?).tr()?;
             s.var.set(&next).tr()?;
-            s.m = m;
-            s.v = v;
+            s.m = m.detach();
+            s.v = v.detach();
         }
         Ok(())
     }
@@ -162,8 +167,8 @@ impl AdamW {
             new.push((get(format!("m.{}", s.name))?, get(format!("v.{}", s.name))?));
         }
         for (s, (m, v)) in self.slots.iter_mut().zip(new) {
-            s.m = m;
-            s.v = v;
+            s.m = m.detach();
+            s.v = v.detach();
         }
         self.step = step;
         Ok(())
@@ -203,6 +208,31 @@ mod tests {
 
     fn values(v: &Var) -> Vec<f32> {
         v.as_tensor().to_vec1::<f32>().unwrap()
+    }
+
+    #[test]
+    fn train_adamw_moments_do_not_keep_the_step_graph() {
+        // w2's gradient is computed from the activation h = w1 * x, which
+        // tracks the forward graph; the stored moments must not.
+        let (w1, w2) = (var(&[1.0, 2.0]), var(&[0.5, -1.0]));
+        let mut opt = AdamW::new(
+            vec![("w1".into(), w1.clone()), ("w2".into(), w2.clone())],
+            AdamWParams::default(),
+        );
+        let x = CTensor::from_slice(&[3.0f32, 4.0], 2, &Device::Cpu).unwrap();
+        let h = (w1.as_tensor() * &x).unwrap();
+        let loss = (w2.as_tensor() * &h)
+            .unwrap()
+            .sqr()
+            .unwrap()
+            .sum_all()
+            .unwrap();
+        let grads = loss.backward().unwrap();
+        assert!(grads.get(w2.as_tensor()).unwrap().track_op());
+        opt.step(&grads, 1e-2).unwrap();
+        for s in &opt.slots {
+            assert!(!s.m.track_op() && !s.v.track_op(), "{}", s.name);
+        }
     }
 
     #[test]

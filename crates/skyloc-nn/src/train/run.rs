@@ -230,7 +230,7 @@ fn clip_grads(
     if coef < 1.0 {
         for (_, v) in vars {
             if let Some(g) = grads.get(v.as_tensor()) {
-                let scaled = (g * coef).tr()?;
+                let scaled = (g.detach() * coef).tr()?;
                 grads.insert(v.as_tensor(), scaled);
             }
         }

@@ -1,0 +1,125 @@
+//! `skyloc embed`: global descriptors of images with an EffiVGG model, as
+//! an `.npy` matrix (N x D, f32) plus a name list (one file name per line,
+//! row order), the inputs of `skyloc eval retrieval`.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use clap::Args;
+use skyloc_features::data::{ImageStack, load_stack};
+use skyloc_features::train::{DEFAULT_SIZE, embed_stack};
+use skyloc_nn::infer::{BackendKind, InferOptions, Model};
+
+use crate::BadInput;
+
+/// Arguments of `skyloc embed`.
+#[derive(Debug, Args)]
+pub struct EmbedArgs {
+    /// Images (PNG, JPEG, TIFF) or folders of images.
+    #[arg(required = true)]
+    pub inputs: Vec<PathBuf>,
+    /// Output `.npy`; the names go to the same path with `.txt`.
+    #[arg(short, long)]
+    pub out: PathBuf,
+    /// EffiVGG ONNX model (e.g. a run's effivgg.onnx).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Input side, pixels (shorter side resized, centre crop).
+    #[arg(long, default_value_t = DEFAULT_SIZE)]
+    pub size: usize,
+    /// Inference backend: tract or onnxruntime.
+    #[arg(long, default_value = "tract")]
+    pub backend: String,
+    /// Inference threads (0 = engine default).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+}
+
+fn images(inputs: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for input in inputs {
+        if input.is_dir() {
+            let mut v: Vec<PathBuf> = std::fs::read_dir(input)
+                .with_context(|| input.display().to_string())?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| {
+                    let ext = skyloc_core::fsutil::extension_lower(p);
+                    matches!(ext.as_str(), "png" | "jpg" | "jpeg" | "tif" | "tiff")
+                })
+                .collect();
+            v.sort();
+            if v.is_empty() {
+                return Err(
+                    BadInput(format!("{}: no PNG, JPEG or TIFF images", input.display())).into(),
+                );
+            }
+            out.extend(v);
+        } else if input.exists() {
+            out.push(input.clone());
+        } else {
+            return Err(BadInput(format!("{}: no such file or folder", input.display())).into());
+        }
+    }
+    Ok(out)
+}
+
+fn names_path(out: &Path) -> PathBuf {
+    out.with_extension("txt")
+}
+
+/// Runs `skyloc embed`.
+pub fn run(args: EmbedArgs) -> anyhow::Result<()> {
+    let backend: BackendKind = args
+        .backend
+        .parse()
+        .map_err(|e| BadInput(format!("--backend {}: {e}", args.backend)))?;
+    let opts = InferOptions {
+        backend,
+        threads: args.threads,
+        ..InferOptions::default()
+    };
+    let model = Model::load(&args.model, &opts).map_err(|e| BadInput(e.to_string()))?;
+    let c = model.contract();
+    if c.task != skyloc_features::model::TASK {
+        return Err(BadInput(format!(
+            "{}: a '{}' model, not an embedding model",
+            args.model.display(),
+            c.task
+        ))
+        .into());
+    }
+    let norm = c
+        .inputs
+        .first()
+        .and_then(|i| i.normalisation.clone())
+        .ok_or_else(|| {
+            BadInput(format!(
+                "{}: the contract has no input normalisation",
+                args.model.display()
+            ))
+        })?;
+    let files = images(&args.inputs)?;
+    let stack: ImageStack =
+        load_stack(&files, args.size, &norm).map_err(|e| BadInput(e.to_string()))?;
+    let (desc, dim) = embed_stack(&model, &stack).map_err(|e| BadInput(e.to_string()))?;
+    let mut names = String::new();
+    for f in &files {
+        names.push_str(
+            &f.file_name()
+                .map(|n| n.to_string_lossy())
+                .unwrap_or_default(),
+        );
+        names.push('\n');
+    }
+    skyloc_metrics::retrieval::io::write_npy_f32(&args.out, files.len(), dim, &desc)?;
+    let np = names_path(&args.out);
+    skyloc_core::fsutil::write_bytes_atomic(&np, names.as_bytes())?;
+    eprintln!(
+        "{} images -> {} ({} x {dim}), names in {}",
+        files.len(),
+        args.out.display(),
+        files.len(),
+        np.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,742 @@
+//! Training EffiVGG for drone -> satellite retrieval (`skyloc train
+//! features`), and the retrieval evaluation of a model or a baseline.
+//!
+//! One step: the next batch of the [`ExclusiveSampler`] (epoch `e` = step /
+//! batches per epoch, so a resumed run sees the same batches), drone frames
+//! and their positive tiles through the multi-branch network in training
+//! mode (two forward passes, BN batch statistics), the symmetric weighted
+//! InfoNCE ([`weighted_info_nce`], `alpha = sigmoid(5 IoU)`, or plain with
+//! `weighted = false`) with the learnable log-scale `theta` (a parameter
+//! `loss.log_scale` of the training graph, dropped on export), AdamW with
+//! warm-up + cosine (skyloc-nn's loop: checkpoints, resume, metrics).
+//!
+//! Augmentations (seeded per step): the tile rotated by a random multiple
+//! of 90 degrees (drone headings are arbitrary), a horizontal flip shared
+//! by the drone frame and its tile, and a brightness jitter of the drone
+//! frame.
+//!
+//! After training the graph is re-parameterised ([`reparameterize`]) and
+//! both forms are exported: `effivgg.onnx` (deploy, fused) and
+//! `effivgg-multibranch.onnx` (for the speed comparison). The evaluation
+//! embeds the test queries and the whole gallery with the exported deploy
+//! model (tract), writes `.npy` descriptors and name lists, and scores them
+//! with [`skyloc_metrics::retrieval::evaluate_gta`] - the same code as
+//! `skyloc eval retrieval`. Baselines: the same network untrained, and raw
+//! pixels (a mean-free 16 x 16 thumbnail per image).
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use candle_core::{Device, Tensor as CTensor};
+use serde::{Deserialize, Serialize};
+use skyloc_metrics::retrieval::io::write_npy_f32;
+use skyloc_metrics::retrieval::{
+    EngineOptions, GalleryLocations, GtaInputs, RetrievalConfig, RetrievalSource, evaluate_gta,
+};
+use skyloc_nn::infer::{InferOptions, Model};
+use skyloc_nn::rng::SplitMix64;
+use skyloc_nn::train::{CandleGraph, LogRecord, StepOutput, TrainConfig, train};
+use skyloc_nn::{Graph, Tensor};
+
+use crate::data::{ImageStack, RetrievalData, Split};
+use crate::loss::{InfoNceParams, initial_log_scale, weighted_info_nce};
+use crate::model::{EffiVggParams, IMAGENET_MEAN, IMAGENET_STD, build_train, reparameterize};
+use crate::sampler::{ExclusiveSampler, SamplerParams, TrainPair};
+use crate::{Error, Result};
+
+/// The deploy (fused) model file of a run.
+pub const DEPLOY_ONNX: &str = "effivgg.onnx";
+/// The multi-branch model file of a run.
+pub const MULTIBRANCH_ONNX: &str = "effivgg-multibranch.onnx";
+/// The run's parameters.
+pub const CONFIG_FILE: &str = "config.json";
+/// The run's results.
+pub const METRICS_FILE: &str = "metrics.json";
+/// Folder of the evaluation files (descriptors, names, locations).
+pub const EVAL_DIR: &str = "eval";
+/// Name of the learnable log-scale parameter in the training graph.
+pub const LOG_SCALE_PARAM: &str = "loss.log_scale";
+/// Default input side.
+pub const DEFAULT_SIZE: usize = 128;
+/// Default steps.
+pub const DEFAULT_STEPS: u64 = 600;
+/// Default pairs per batch.
+pub const DEFAULT_BATCH: usize = 24;
+/// Default peak learning rate.
+pub const DEFAULT_LR_MAX: f64 = 2e-3;
+/// Default final learning rate.
+pub const DEFAULT_LR_MIN: f64 = 2e-5;
+/// Default warm-up steps.
+pub const DEFAULT_WARMUP: u64 = 30;
+/// Default gradient clip.
+pub const DEFAULT_GRAD_CLIP: f64 = 5.0;
+/// Brightness jitter range of the drone frame (multiplicative).
+pub const BRIGHTNESS_RANGE: [f64; 2] = [0.75, 1.25];
+/// Cells per side of the raw-pixel baseline thumbnail.
+pub const THUMB_CELLS: usize = 16;
+/// Images per inference call when embedding.
+pub const EMBED_BATCH: usize = 16;
+
+/// Everything that defines a features training run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct TrainFeaturesParams {
+    /// Architecture.
+    pub net: EffiVggParams,
+    /// Seed of the initial parameters.
+    pub net_seed: u64,
+    /// Input side (drone frames and tiles are centre-cropped squares).
+    pub size: usize,
+    /// Loop settings (`batch_size` = pairs per batch).
+    pub train: TrainConfig,
+    /// Weighted InfoNCE (`alpha = sigmoid(5 IoU)`); false: plain InfoNCE.
+    pub weighted: bool,
+    /// Rotation / flip / brightness augmentation.
+    pub augment: bool,
+    /// Threads of the rayon pool the run executes in (data loading and
+    /// candle's CPU kernels; 0 = all cores).
+    pub threads: usize,
+}
+
+impl Default for TrainFeaturesParams {
+    fn default() -> Self {
+        Self {
+            net: EffiVggParams::default(),
+            net_seed: 0,
+            size: DEFAULT_SIZE,
+            train: TrainConfig {
+                steps: DEFAULT_STEPS,
+                batch_size: DEFAULT_BATCH,
+                lr_max: DEFAULT_LR_MAX,
+                lr_min: DEFAULT_LR_MIN,
+                warmup_steps: DEFAULT_WARMUP,
+                grad_clip: Some(DEFAULT_GRAD_CLIP),
+                checkpoint_every: 100,
+                log_every: 10,
+                ..TrainConfig::default()
+            },
+            weighted: true,
+            augment: true,
+            threads: 2,
+        }
+    }
+}
+
+/// One row of a results table.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RetrievalRow {
+    /// Method.
+    pub method: String,
+    /// Recall@1, percent.
+    pub r1: f64,
+    /// Recall@5, percent.
+    pub r5: f64,
+    /// Recall@10, percent.
+    pub r10: f64,
+    /// mAP (GTA-UAV / scikit-learn form), percent.
+    pub ap: f64,
+    /// SDM@3.
+    pub sdm3: f64,
+    /// Dis@1, metres.
+    pub dis1: f64,
+    /// Queries.
+    pub queries: usize,
+    /// Gallery size.
+    pub gallery: usize,
+}
+
+/// The results of a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainFeaturesReport {
+    /// Steps run in this call.
+    pub steps_run: u64,
+    /// Step the run resumed from.
+    pub resumed_from: Option<u64>,
+    /// Loss of the last step.
+    pub final_loss: f64,
+    /// Seconds of training in this call.
+    pub seconds: f64,
+    /// Parameters of the multi-branch and the deploy graph.
+    pub parameters: [usize; 2],
+    /// Max |multi-branch - fused| descriptor difference on test images.
+    pub reparam_max_abs_diff: f32,
+    /// Training pairs and queries, test queries, gallery tiles.
+    pub counts: BTreeMap<String, usize>,
+    /// Cross-area test results: trained, untrained, raw pixels.
+    pub results: Vec<RetrievalRow>,
+}
+
+/// A Markdown table of `rows`.
+pub fn markdown(rows: &[RetrievalRow]) -> String {
+    let mut s = String::from(
+        "| method | R@1 | R@5 | R@10 | AP | SDM@3 | Dis@1 (m) |\n|---|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        s.push_str(&format!(
+            "| {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.4} | {:.1} |\n",
+            r.method, r.r1, r.r5, r.r10, r.ap, r.sdm3, r.dis1
+        ));
+    }
+    s
+}
+
+/// Per-sample augmentation.
+#[derive(Debug, Clone, Copy)]
+struct Aug {
+    rot90: usize,
+    flip: bool,
+    brightness: f32,
+}
+
+impl Aug {
+    const NONE: Aug = Aug {
+        rot90: 0,
+        flip: false,
+        brightness: 1.0,
+    };
+
+    fn draw(rng: &mut SplitMix64) -> Aug {
+        Aug {
+            rot90: rng.below(4),
+            flip: rng.uniform() < 0.5,
+            brightness: (BRIGHTNESS_RANGE[0]
+                + rng.uniform() * (BRIGHTNESS_RANGE[1] - BRIGHTNESS_RANGE[0]))
+                as f32,
+        }
+    }
+}
+
+/// Copies image `src` (`[3, s, s]`) into `dst` with the rotation (by
+/// `rot90` quarter turns), the flip and the brightness factor applied in
+/// [0, 1] space (then re-normalised).
+fn augment_into(dst: &mut [f32], src: &[f32], s: usize, aug: Aug, rotate: bool, bright: bool) {
+    for c in 0..3 {
+        let (m, sd) = (IMAGENET_MEAN[c], IMAGENET_STD[c]);
+        for y in 0..s {
+            for x in 0..s {
+                let xf = if aug.flip { s - 1 - x } else { x };
+                let (sx, sy) = match if rotate { aug.rot90 } else { 0 } {
+                    1 => (y, s - 1 - xf),
+                    2 => (s - 1 - xf, s - 1 - y),
+                    3 => (s - 1 - y, xf),
+                    _ => (xf, y),
+                };
+                let v = src[(c * s + sy) * s + sx];
+                dst[(c * s + y) * s + x] = if bright && aug.brightness != 1.0 {
+                    let raw = (v * sd + m) * aug.brightness;
+                    (raw.clamp(0.0, 1.0) - m) / sd
+                } else {
+                    v
+                };
+            }
+        }
+    }
+}
+
+fn batch_tensor(stack: &ImageStack, ids: &[usize], augs: &[Aug], tile: bool) -> Result<CTensor> {
+    let (s, n) = (stack.size, stack.stride());
+    let mut data = vec![0.0f32; ids.len() * n];
+    for (k, (&i, &a)) in ids.iter().zip(augs).enumerate() {
+        augment_into(
+            &mut data[k * n..(k + 1) * n],
+            stack.image(i),
+            s,
+            a,
+            tile,
+            !tile,
+        );
+    }
+    CTensor::from_vec(data, (ids.len(), 3, s, s), &Device::Cpu).map_err(Error::train)
+}
+
+/// The training pairs (one per positive tile) and semi-positive links.
+pub fn training_pairs(split: &Split) -> (Vec<TrainPair>, Vec<(usize, usize)>, Vec<f64>) {
+    let mut pairs = Vec::new();
+    let mut ious = Vec::new();
+    let mut links = Vec::new();
+    for (q, query) in split.queries.iter().enumerate() {
+        for &(t, iou) in &query.positives {
+            pairs.push(TrainPair { drone: q, tile: t });
+            ious.push(iou);
+        }
+        links.extend(query.linked.iter().map(|&t| (q, t)));
+    }
+    (pairs, links, ious)
+}
+
+/// Embeds every image of `stack` with `model` (batches of [`EMBED_BATCH`]):
+/// `[len, D]` row-major.
+pub fn embed_stack(model: &Model, stack: &ImageStack) -> Result<(Vec<f32>, usize)> {
+    let n = stack.stride();
+    let mut out = Vec::new();
+    let mut dim = 0;
+    let mut i = 0;
+    while i < stack.len {
+        let b = EMBED_BATCH.min(stack.len - i);
+        let t = Tensor::new(
+            vec![b, 3, stack.size, stack.size],
+            stack.data[i * n..(i + b) * n].to_vec(),
+        )?;
+        let d = model.run(&[t])?.swap_remove(0);
+        dim = *d.shape.last().unwrap_or(&0);
+        out.extend_from_slice(&d.data);
+        i += b;
+    }
+    Ok((out, dim))
+}
+
+/// The raw-pixel baseline: per image, the mean of each channel over a
+/// `THUMB_CELLS x THUMB_CELLS` grid of cells, minus the thumbnail mean,
+/// L2-normalised. `[len, 3 * THUMB_CELLS^2]`.
+pub fn thumbnail_descriptors(stack: &ImageStack) -> (Vec<f32>, usize) {
+    let s = stack.size;
+    let cell = (s / THUMB_CELLS).max(1);
+    let g = s / cell;
+    let dim = 3 * g * g;
+    let mut out = Vec::with_capacity(stack.len * dim);
+    for i in 0..stack.len {
+        let img = stack.image(i);
+        let mut v = vec![0.0f64; dim];
+        for c in 0..3 {
+            for y in 0..g * cell {
+                for x in 0..g * cell {
+                    v[(c * g + y / cell) * g + x / cell] += f64::from(img[(c * s + y) * s + x]);
+                }
+            }
+        }
+        let mean = v.iter().sum::<f64>() / dim as f64;
+        let norm = v
+            .iter()
+            .map(|a| (a - mean).powi(2))
+            .sum::<f64>()
+            .sqrt()
+            .max(1e-12);
+        out.extend(v.iter().map(|a| ((a - mean) / norm) as f32));
+    }
+    (out, dim)
+}
+
+/// Scores query and gallery descriptors on `split` with skyloc-metrics
+/// (files under `dir`: `{tag}-query.npy`, names, `gallery-*.npy`, the tile
+/// locations CSV).
+#[allow(clippy::too_many_arguments)]
+pub fn score(
+    method: &str,
+    data: &RetrievalData,
+    split: &Split,
+    query: &[f32],
+    gallery: &[f32],
+    dim: usize,
+    dir: &Path,
+) -> Result<RetrievalRow> {
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let tag: String = method
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '-' })
+        .collect();
+    let write_names = |path: &Path, names: &mut dyn Iterator<Item = &str>| -> Result<()> {
+        let mut text = String::new();
+        for n in names {
+            text.push_str(n);
+            text.push('\n');
+        }
+        Ok(skyloc_core::fsutil::write_bytes_atomic(
+            path,
+            text.as_bytes(),
+        )?)
+    };
+    let qn = dir.join(format!("{tag}-query.txt"));
+    let gn = dir.join("gallery.txt");
+    let loc = dir.join("gallery-locations.csv");
+    write_names(&qn, &mut split.queries.iter().map(|q| q.name.as_str()))?;
+    write_names(&gn, &mut data.tiles.iter().map(String::as_str))?;
+    let mut csv = String::from("name,x,y\n");
+    for (n, l) in data.tiles.iter().zip(&data.tile_locations) {
+        csv.push_str(&format!("{n},{},{}\n", l[0], l[1]));
+    }
+    skyloc_core::fsutil::write_bytes_atomic(&loc, csv.as_bytes())?;
+    let qf = dir.join(format!("{tag}-query.npy"));
+    let gf = dir.join(format!("{tag}-gallery.npy"));
+    write_npy_f32(&qf, split.queries.len(), dim, query)?;
+    write_npy_f32(&gf, data.tiles.len(), dim, gallery)?;
+    let report = evaluate_gta(
+        &GtaInputs {
+            pairs_json: split.pairs_json.clone(),
+            gallery_names: gn,
+            source: RetrievalSource::Descriptors {
+                query_npy: qf,
+                query_names: qn,
+                gallery_npy: gf,
+                normalize: false,
+            },
+            gallery_locations: GalleryLocations::Csv(loc),
+            altitude_edges: Vec::new(),
+        },
+        &RetrievalConfig::default(),
+        &EngineOptions::default(),
+    )?;
+    let m = &report.all;
+    let at = |v: &[skyloc_metrics::retrieval::AtK], k: usize| {
+        v.iter().find(|a| a.k == k).map_or(f64::NAN, |a| a.value)
+    };
+    let (sdm3, dis1) = m
+        .spatial
+        .as_ref()
+        .map_or((f64::NAN, f64::NAN), |s| (at(&s.sdm, 3), at(&s.dis, 1)));
+    Ok(RetrievalRow {
+        method: method.to_owned(),
+        r1: at(&m.recall, 1),
+        r5: at(&m.recall, 5),
+        r10: at(&m.recall, 10),
+        ap: m.ap_sklearn,
+        sdm3,
+        dis1,
+        queries: m.queries,
+        gallery: m.gallery,
+    })
+}
+
+/// Embeds `split`'s queries and the gallery with the ONNX model at `onnx`
+/// (tract) and scores them.
+pub fn evaluate_model(
+    method: &str,
+    onnx: &Path,
+    data: &RetrievalData,
+    split: &Split,
+    dir: &Path,
+) -> Result<RetrievalRow> {
+    let model = Model::load(onnx, &InferOptions::default())?;
+    let (q, dim) = embed_stack(&model, &split.images)?;
+    let (g, _) = embed_stack(&model, &data.tile_images)?;
+    score(method, data, split, &q, &g, dim, dir)
+}
+
+fn remove_log_scale(mut g: Graph) -> Graph {
+    g.params.remove(LOG_SCALE_PARAM);
+    g
+}
+
+/// The training graph: EffiVGG plus the `loss.log_scale` parameter.
+pub fn training_graph(params: &TrainFeaturesParams) -> Result<Graph> {
+    let mut g = build_train(&params.net, params.net_seed)?;
+    g.params.insert(
+        LOG_SCALE_PARAM.to_owned(),
+        Tensor::new(vec![1], vec![initial_log_scale() as f32])?,
+    );
+    g.contract.extra["trained_by"] = serde_json::json!("skyloc train features");
+    Ok(g)
+}
+
+/// Trains on the dataset at `dataset`; writes the models, `config.json` and
+/// `metrics.json` into `run_dir` (plus the checkpoint, `metrics.jsonl` and
+/// the evaluation files). Resumes a run of the same configuration.
+pub fn train_features(
+    params: &TrainFeaturesParams,
+    dataset: &Path,
+    run_dir: &Path,
+    progress: &mut (dyn FnMut(&LogRecord) + Send),
+) -> Result<TrainFeaturesReport> {
+    params.net.validate()?;
+    if !params.size.is_multiple_of(params.net.input_multiple) {
+        return Err(Error::Param {
+            name: "size",
+            reason: format!(
+                "{} must be a multiple of {}",
+                params.size, params.net.input_multiple
+            ),
+        });
+    }
+    std::fs::create_dir_all(run_dir).map_err(|e| Error::io(run_dir, e))?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(params.threads)
+        .build()
+        .map_err(|e| Error::Param {
+            name: "threads",
+            reason: e.to_string(),
+        })?;
+    pool.install(|| run(params, dataset, run_dir, progress))
+}
+
+fn run(
+    params: &TrainFeaturesParams,
+    dataset: &Path,
+    run_dir: &Path,
+    progress: &mut (dyn FnMut(&LogRecord) + Send),
+) -> Result<TrainFeaturesReport> {
+    let norm = params.net.contract().inputs[0]
+        .normalisation
+        .clone()
+        .ok_or_else(|| Error::Param {
+            name: "net",
+            reason: "the contract has no normalisation".into(),
+        })?;
+    let data = RetrievalData::load(dataset, params.size, &norm)?;
+    let (pairs, links, ious) = training_pairs(&data.train);
+    if pairs.len() < 2 {
+        return Err(Error::Param {
+            name: "dataset",
+            reason: format!(
+                "{}: {} training pairs; need at least 2",
+                data.train.pairs_json.display(),
+                pairs.len()
+            ),
+        });
+    }
+    let sampler = ExclusiveSampler::new(
+        pairs.clone(),
+        &links,
+        SamplerParams {
+            batch_size: params.train.batch_size,
+            min_batch: 2,
+            seed: params.train.seed,
+        },
+    )?;
+    let graph = training_graph(params)?;
+    let parameters_train = graph.param_count() - 1;
+    let mut model = CandleGraph::new(&graph)?;
+    let info = InfoNceParams::default();
+    let mut plan: Option<(u64, Vec<Vec<usize>>)> = None;
+    // Epoch `e` covers steps `[e * per_epoch, (e + 1) * per_epoch)`; an
+    // epoch whose plan has fewer batches wraps around within it.
+    let per_epoch = sampler.epoch(0).batches.len().max(1) as u64;
+    let mut step_fn = |g: &CandleGraph,
+                       step: u64,
+                       rng: &mut SplitMix64|
+     -> skyloc_nn::Result<StepOutput> {
+        let nn = |e: Error| skyloc_nn::Error::Train(e.to_string());
+        let epoch = step / per_epoch;
+        if plan.as_ref().is_none_or(|(e, _)| *e != epoch) {
+            plan = Some((epoch, sampler.epoch(epoch).batches));
+        }
+        let batches = plan.as_ref().map_or(&[][..], |(_, b)| b.as_slice());
+        let Some(batch) = batches.get((step % per_epoch) as usize % batches.len().max(1)) else {
+            return Err(skyloc_nn::Error::Train(
+                "the sampler produced no batch".into(),
+            ));
+        };
+        let augs: Vec<Aug> = batch
+            .iter()
+            .map(|_| {
+                if params.augment {
+                    Aug::draw(rng)
+                } else {
+                    Aug::NONE
+                }
+            })
+            .collect();
+        let drones: Vec<usize> = batch.iter().map(|&p| pairs[p].drone).collect();
+        let tiles: Vec<usize> = batch.iter().map(|&p| pairs[p].tile).collect();
+        let xd = batch_tensor(&data.train.images, &drones, &augs, false).map_err(nn)?;
+        let xt = batch_tensor(&data.tile_images, &tiles, &augs, true).map_err(nn)?;
+        let d = g.forward(&[xd], true)?.swap_remove(0);
+        let t = g.forward(&[xt], true)?.swap_remove(0);
+        let iou = if params.weighted {
+            let v: Vec<f32> = batch.iter().map(|&p| ious[p] as f32).collect();
+            Some(CTensor::from_vec(v, batch.len(), &Device::Cpu).map_err(skyloc_nn::Error::train)?)
+        } else {
+            None
+        };
+        let theta = g.parameter(LOG_SCALE_PARAM)?;
+        let loss = weighted_info_nce(&d, &t, iou.as_ref(), theta, &info).map_err(nn)?;
+        let temperature = (-f64::from(
+            theta
+                .flatten_all()
+                .and_then(|t| t.to_vec1::<f32>())
+                .map_err(skyloc_nn::Error::train)?
+                .first()
+                .copied()
+                .unwrap_or(0.0),
+        ))
+        .exp();
+        Ok(StepOutput {
+            loss,
+            metrics: BTreeMap::from([
+                ("temperature".to_owned(), temperature),
+                ("batch".to_owned(), batch.len() as f64),
+            ]),
+        })
+    };
+    let mut progress_plain = |r: &LogRecord| progress(r);
+    let report = train(
+        &mut model,
+        &params.train,
+        run_dir,
+        &mut step_fn,
+        &mut progress_plain,
+    )?;
+    let trained = remove_log_scale(model.to_graph()?);
+    let deploy = reparameterize(&trained, &params.net)?;
+    let deploy_path = run_dir.join(DEPLOY_ONNX);
+    let multi_path = run_dir.join(MULTIBRANCH_ONNX);
+    skyloc_nn::onnx::write_onnx(&deploy, &deploy_path)?;
+    skyloc_nn::onnx::write_onnx(&trained, &multi_path)?;
+    let config = serde_json::to_vec_pretty(params).map_err(Error::train)?;
+    skyloc_core::fsutil::write_bytes_atomic(&run_dir.join(CONFIG_FILE), &config)?;
+    // Equivalence on real inputs: both exported files through tract.
+    let sample = ImageStack {
+        size: data.test.images.size,
+        len: data.test.images.len.min(EMBED_BATCH),
+        data: data.test.images.data
+            [..data.test.images.len.min(EMBED_BATCH) * data.test.images.stride()]
+            .to_vec(),
+    };
+    let fused = embed_stack(
+        &Model::load(&deploy_path, &InferOptions::default())?,
+        &sample,
+    )?
+    .0;
+    let multi = embed_stack(
+        &Model::load(&multi_path, &InferOptions::default())?,
+        &sample,
+    )?
+    .0;
+    let reparam_max_abs_diff = fused
+        .iter()
+        .zip(&multi)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    // Results on the cross-area test split.
+    let eval_dir = run_dir.join(EVAL_DIR);
+    let mut results = vec![evaluate_model(
+        "EffiVGG trained",
+        &deploy_path,
+        &data,
+        &data.test,
+        &eval_dir,
+    )?];
+    let untrained_path = eval_dir.join("effivgg-untrained.onnx");
+    let untrained = reparameterize(&build_train(&params.net, params.net_seed)?, &params.net)?;
+    std::fs::create_dir_all(&eval_dir).map_err(|e| Error::io(&eval_dir, e))?;
+    skyloc_nn::onnx::write_onnx(&untrained, &untrained_path)?;
+    results.push(evaluate_model(
+        "EffiVGG untrained",
+        &untrained_path,
+        &data,
+        &data.test,
+        &eval_dir,
+    )?);
+    let (q, dim) = thumbnail_descriptors(&data.test.images);
+    let (g, _) = thumbnail_descriptors(&data.tile_images);
+    results.push(score(
+        "raw pixels 16x16",
+        &data,
+        &data.test,
+        &q,
+        &g,
+        dim,
+        &eval_dir,
+    )?);
+    let counts = BTreeMap::from([
+        ("train_pairs".to_owned(), pairs.len()),
+        ("train_queries".to_owned(), data.train.queries.len()),
+        ("test_queries".to_owned(), data.test.queries.len()),
+        ("gallery_tiles".to_owned(), data.tiles.len()),
+        ("batches_per_epoch".to_owned(), per_epoch as usize),
+    ]);
+    let out = TrainFeaturesReport {
+        steps_run: report.steps_run,
+        resumed_from: report.resumed_from,
+        final_loss: report.final_loss,
+        seconds: report.seconds,
+        parameters: [parameters_train, deploy.param_count()],
+        reparam_max_abs_diff,
+        counts,
+        results,
+    };
+    let metrics = serde_json::to_vec_pretty(&out).map_err(Error::train)?;
+    skyloc_core::fsutil::write_bytes_atomic(&run_dir.join(METRICS_FILE), &metrics)?;
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn stack(size: usize, len: usize, seed: u64) -> ImageStack {
+        let mut rng = SplitMix64::new(seed);
+        ImageStack {
+            size,
+            len,
+            data: (0..len * 3 * size * size)
+                .map(|_| rng.uniform() as f32 - 0.5)
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn augmentations_are_exact_permutations() {
+        let s = 8;
+        let src = stack(s, 1, 3);
+        let mut out = vec![0.0; 3 * s * s];
+        let four = Aug {
+            rot90: 1,
+            flip: false,
+            brightness: 1.0,
+        };
+        // Four quarter turns give the identity.
+        let mut cur = src.data.clone();
+        for _ in 0..4 {
+            augment_into(&mut out, &cur, s, four, true, false);
+            cur.clone_from(&out);
+        }
+        assert_eq!(cur, src.data);
+        // A quarter turn moves the top-left pixel to the top-right (or
+        // bottom-left): a permutation, so the sorted values agree.
+        augment_into(&mut out, &src.data, s, four, true, false);
+        let (mut a, mut b) = (out.clone(), src.data.clone());
+        a.sort_by(f32::total_cmp);
+        b.sort_by(f32::total_cmp);
+        assert_eq!(a, b);
+        assert_ne!(out, src.data);
+        // Flip twice = identity; brightness 1 changes nothing.
+        let flip = Aug {
+            rot90: 0,
+            flip: true,
+            brightness: 1.0,
+        };
+        augment_into(&mut out, &src.data, s, flip, false, true);
+        let mut back = vec![0.0; out.len()];
+        augment_into(&mut back, &out, s, flip, false, true);
+        assert_eq!(back, src.data);
+        // Brightness > 1 raises the raw values.
+        let bright = Aug {
+            rot90: 0,
+            flip: false,
+            brightness: 1.2,
+        };
+        augment_into(&mut out, &src.data, s, bright, false, true);
+        let raw = |v: f32| v * IMAGENET_STD[0] + IMAGENET_MEAN[0];
+        assert!(raw(out[0]) >= raw(src.data[0]) - 1e-6);
+    }
+
+    #[test]
+    fn thumbnails_are_unit_and_mean_free() {
+        let st = stack(32, 3, 5);
+        let (d, dim) = thumbnail_descriptors(&st);
+        assert_eq!(dim, 3 * THUMB_CELLS * THUMB_CELLS);
+        for row in d.chunks(dim) {
+            let n: f64 = row.iter().map(|v| f64::from(*v).powi(2)).sum();
+            let m: f64 = row.iter().map(|v| f64::from(*v)).sum();
+            assert!((n - 1.0).abs() < 1e-5 && m.abs() < 1e-4);
+        }
+        // A cell mean computed by hand: channel 0, cell (0, 0) of image 0.
+        let cell = 32 / THUMB_CELLS;
+        let mut sum = 0.0f64;
+        for y in 0..cell {
+            for x in 0..cell {
+                sum += f64::from(st.image(0)[y * 32 + x]);
+            }
+        }
+        let img = st.image(0);
+        let mut v = vec![0.0f64; dim];
+        for c in 0..3 {
+            for y in 0..32 {
+                for x in 0..32 {
+                    v[(c * THUMB_CELLS + y / cell) * THUMB_CELLS + x / cell] +=
+                        f64::from(img[(c * 32 + y) * 32 + x]);
+                }
+            }
+        }
+        assert!((v[0] - sum).abs() < 1e-9);
+    }
+}
