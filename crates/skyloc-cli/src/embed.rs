@@ -21,12 +21,13 @@ pub struct EmbedArgs {
     /// Output `.npy`; the names go to the same path with `.txt`.
     #[arg(short, long)]
     pub out: PathBuf,
-    /// EffiVGG ONNX model (e.g. a run's effivgg.onnx).
+    /// EffiVGG ONNX model (e.g. a run's effivgg.onnx; default: the shipped one).
     #[arg(long)]
-    pub model: PathBuf,
-    /// Input side, pixels (shorter side resized, centre crop).
-    #[arg(long, default_value_t = DEFAULT_SIZE)]
-    pub size: usize,
+    pub model: Option<PathBuf>,
+    /// Input side, pixels (shorter side resized, centre crop; default: the
+    /// shipped model's training size, or 128 with --model).
+    #[arg(long)]
+    pub size: Option<usize>,
     /// Inference backend: tract or onnxruntime.
     #[arg(long, default_value = "tract")]
     pub backend: String,
@@ -78,12 +79,22 @@ pub fn run(args: EmbedArgs) -> anyhow::Result<()> {
         threads: args.threads,
         ..InferOptions::default()
     };
-    let model = Model::load(&args.model, &opts).map_err(|e| BadInput(e.to_string()))?;
+    let (model, name, size) = match &args.model {
+        Some(p) => (
+            Model::load(p, &opts).map_err(|e| BadInput(e.to_string()))?,
+            p.display().to_string(),
+            args.size.unwrap_or(DEFAULT_SIZE),
+        ),
+        None => (
+            skyloc_features::builtin::model(&opts)?,
+            skyloc_features::builtin::NAME.to_owned(),
+            args.size.unwrap_or(skyloc_features::builtin::input_size()?),
+        ),
+    };
     let c = model.contract();
     if c.task != skyloc_features::model::TASK {
         return Err(BadInput(format!(
-            "{}: a '{}' model, not an embedding model",
-            args.model.display(),
+            "{name}: a '{}' model, not an embedding model",
             c.task
         ))
         .into());
@@ -92,15 +103,9 @@ pub fn run(args: EmbedArgs) -> anyhow::Result<()> {
         .inputs
         .first()
         .and_then(|i| i.normalisation.clone())
-        .ok_or_else(|| {
-            BadInput(format!(
-                "{}: the contract has no input normalisation",
-                args.model.display()
-            ))
-        })?;
+        .ok_or_else(|| BadInput(format!("{name}: the contract has no input normalisation")))?;
     let files = images(&args.inputs)?;
-    let stack: ImageStack =
-        load_stack(&files, args.size, &norm).map_err(|e| BadInput(e.to_string()))?;
+    let stack: ImageStack = load_stack(&files, size, &norm).map_err(|e| BadInput(e.to_string()))?;
     let (desc, dim) = embed_stack(&model, &stack).map_err(|e| BadInput(e.to_string()))?;
     let mut names = String::new();
     for f in &files {

@@ -85,6 +85,9 @@ pub struct TrainEnhanceArgs {
     /// Seed (data sampling; the network init uses it too).
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Feature channels per pyramid level, full resolution first (e.g. 4,8,16).
+    #[arg(long, value_delimiter = ',')]
+    pub channels: Option<Vec<usize>>,
     /// CPU threads (0 = all).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
@@ -104,6 +107,11 @@ pub fn run(cmd: TrainCommand) -> anyhow::Result<()> {
             if let Some(s) = a.seed {
                 p.train.seed = s;
                 p.net.seed = s;
+            }
+            if let Some(c) = &a.channels {
+                p.net.channels = <[usize; 3]>::try_from(c.as_slice()).map_err(|_| {
+                    crate::BadInput(format!("--channels needs 3 values, got {c:?}"))
+                })?;
             }
             p.threads = a.threads;
             let report = train_enhancer(&p, &a.out, &mut log_line)?;

@@ -378,3 +378,41 @@ fn eval_pose_malformed_line_exits_2_naming_file_and_line() {
     assert!(err.contains("est.txt:2:"), "{err}");
     assert!(out.stdout.is_empty(), "no partial report on stdout");
 }
+
+#[test]
+fn embed_writes_unit_descriptors_and_names_and_rejects_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let imgs = dir.path().join("imgs");
+    std::fs::create_dir(&imgs).unwrap();
+    for (i, name) in ["b.png", "a.png"].iter().enumerate() {
+        let img = image::RgbImage::from_fn(80, 60, |x, y| {
+            image::Rgb([(x * 3) as u8, (y * 4) as u8, (40 * i) as u8])
+        });
+        img.save(imgs.join(name)).unwrap();
+    }
+    let out = dir.path().join("d.npy");
+    let r = skyloc(&["embed", imgs.to_str().unwrap(), "-o", out.to_str().unwrap()]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let m = skyloc_metrics::retrieval::io::read_npy(&out).unwrap();
+    assert_eq!((m.rows, m.cols), (2, 256));
+    for row in m.data.chunks(256) {
+        let n: f32 = row.iter().map(|v| v * v).sum();
+        assert!((n - 1.0).abs() < 1e-4, "{n}");
+    }
+    // Names in row order (sorted file names).
+    let names = std::fs::read_to_string(dir.path().join("d.txt")).unwrap();
+    assert_eq!(names, "a.png\nb.png\n");
+    // A corrupt image and a missing folder: exit 2, one line naming it.
+    let bad = dir.path().join("bad.png");
+    std::fs::write(&bad, b"\x89PNG broken").unwrap();
+    for p in [bad, dir.path().join("missing")] {
+        let r = skyloc(&["embed", p.to_str().unwrap(), "-o", out.to_str().unwrap()]);
+        assert_eq!(r.status.code(), Some(2), "{}", p.display());
+        let err = String::from_utf8(r.stderr).unwrap();
+        assert!(
+            err.contains(p.file_name().unwrap().to_str().unwrap()),
+            "{err}"
+        );
+        assert!(!err.contains("panicked"), "{err}");
+    }
+}

@@ -7,6 +7,7 @@
 //! - [`loss`] (candle): weighted InfoNCE and CLDP.
 //! - [`data`]: a skyloc-dataset folder (drone frames, tiles, pair JSONs)
 //!   in memory.
+//! - [`builtin`]: the shipped trained model.
 //! - [`train`]: the training run (`skyloc train features`), the export of
 //!   the fused and multi-branch models, and the retrieval evaluation.
 //!
@@ -14,6 +15,7 @@
 //! locations are in the dataset's loc frame (metres, see skyloc-dataset).
 #![deny(missing_docs)]
 
+pub mod builtin;
 pub mod data;
 pub mod error;
 pub mod loss;

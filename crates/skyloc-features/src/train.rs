@@ -709,6 +709,100 @@ mod tests {
         assert!(raw(out[0]) >= raw(src.data[0]) - 1e-6);
     }
 
+    /// Gallery size of the planted test (the metrics need top-5 lists).
+    const TINY_GALLERY: usize = 6;
+
+    fn tiny_data(dir: &Path) -> RetrievalData {
+        use crate::data::Query;
+        let json = dir.join("test.json");
+        let rec = |name: &str, pos: &str, x: f64| {
+            serde_json::json!({
+                "drone_img_name": name,
+                "drone_loc_x_y": [x, 0.0],
+                "pair_pos_sate_img_list": [pos],
+                "pair_pos_semipos_sate_img_list": [pos],
+            })
+        };
+        let recs =
+            serde_json::json!([rec("q0.png", "t1.png", 10.0), rec("q1.png", "t2.png", 20.0)]);
+        std::fs::write(&json, recs.to_string()).unwrap();
+        let empty = || ImageStack {
+            size: 1,
+            len: 0,
+            data: Vec::new(),
+        };
+        let query = |name: &str, t: usize| Query {
+            name: name.into(),
+            positives: vec![(t, 0.5)],
+            linked: vec![t],
+        };
+        let split = Split {
+            pairs_json: json,
+            queries: vec![query("q0.png", 1), query("q1.png", 2)],
+            images: empty(),
+        };
+        RetrievalData {
+            root: dir.to_path_buf(),
+            tiles: (0..TINY_GALLERY).map(|i| format!("t{i}.png")).collect(),
+            tile_locations: (0..TINY_GALLERY).map(|i| [10.0 * i as f64, 0.0]).collect(),
+            tile_images: empty(),
+            train: split.clone(),
+            test: split,
+        }
+    }
+
+    #[test]
+    fn scoring_goes_through_skyloc_metrics_with_known_ranks() {
+        let dir = tempfile::tempdir().unwrap();
+        let data = tiny_data(dir.path());
+        // Gallery: tile i = e_i. q0 = e1 (its positive first); q1 is
+        // closest to t0, then t2 (its positive second).
+        let n = TINY_GALLERY;
+        let mut g = vec![0.0f32; n * n];
+        for i in 0..n {
+            g[i * n + i] = 1.0;
+        }
+        let mut q = vec![0.0f32; 2 * n];
+        q[1] = 1.0;
+        q[n] = 0.8;
+        q[n + 2] = 0.6;
+        let r = score(
+            "planted",
+            &data,
+            &data.test,
+            &q,
+            &g,
+            n,
+            &dir.path().join("e"),
+        )
+        .unwrap();
+        assert_eq!((r.queries, r.gallery), (2, n));
+        assert!((r.r1 - 50.0).abs() < 1e-9, "{r:?}");
+        assert!((r.r5 - 100.0).abs() < 1e-9, "{r:?}");
+        // AP: q0 = 1, q1 = 1/2 -> 75 %.
+        assert!((r.ap - 75.0).abs() < 1e-9, "{r:?}");
+        // Dis@1: q0's top-1 is at its location (0 m), q1's (t0) 20 m away.
+        assert!((r.dis1 - 10.0).abs() < 1e-9, "{r:?}");
+        let (pairs, links, ious) = training_pairs(&data.train);
+        assert_eq!(pairs.len(), 2);
+        assert_eq!(links, vec![(0, 1), (1, 2)]);
+        assert_eq!(ious, vec![0.5, 0.5]);
+        // A descriptor of another dimension is an error, not a panic.
+        assert!(score("bad", &data, &data.test, &q[..4], &g, 2, dir.path()).is_err());
+        assert!(score("bad", &data, &data.test, &q, &g[..n], n, dir.path()).is_err());
+    }
+
+    #[test]
+    fn a_folder_without_tiles_json_names_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let norm = EffiVggParams::default().contract().inputs[0]
+            .normalisation
+            .clone()
+            .unwrap();
+        let e = RetrievalData::load(dir.path(), 32, &norm).unwrap_err();
+        assert!(e.to_string().contains("tiles.json"), "{e}");
+    }
+
     #[test]
     fn thumbnails_are_unit_and_mean_free() {
         let st = stack(32, 3, 5);
