@@ -52,7 +52,10 @@ pub struct EnhanceNetParams {
 impl Default for EnhanceNetParams {
     fn default() -> Self {
         Self {
-            channels: [8, 16, 32],
+            // The shipped model: the smallest widths that beat the classical
+            // baselines and reach 10 frames/s (tract) at 512 x 384;
+            // [8, 16, 32] is better and 3x slower (docs/ENHANCE.md).
+            channels: [4, 8, 16],
             seed: 0,
         }
     }
@@ -222,7 +225,7 @@ mod tests {
         let n = g.param_count();
         assert!(n > 5_000 && n < 1_000_000, "{n} parameters");
         let macs = macs_per_pixel(&p);
-        assert!(macs < 4_500.0 && macs > 2_000.0, "{macs} MACs/pixel");
+        assert!(macs < 4_500.0 && macs > 500.0, "{macs} MACs/pixel");
         check_contract(&g.contract, "t").unwrap();
         assert_eq!(required_multiple(&g.contract), MULTIPLE_OF);
         // Reference interpreter: the output has the input shape, in [0, 1],

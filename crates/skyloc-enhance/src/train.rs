@@ -46,7 +46,7 @@ pub struct TrainEnhanceParams {
 }
 
 /// Default training steps (about 10 minutes on 2 cores, release build).
-pub const DEFAULT_STEPS: u64 = 1500;
+pub const DEFAULT_STEPS: u64 = 900;
 /// Default batch size.
 pub const DEFAULT_BATCH: usize = 8;
 /// Default crop side.
