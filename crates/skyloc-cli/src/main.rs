@@ -9,6 +9,7 @@ mod enhance;
 mod eval;
 mod generate;
 mod register;
+mod retrieve;
 mod sim;
 mod train;
 
@@ -83,6 +84,9 @@ enum Command {
     Enhance(enhance::EnhanceArgs),
     /// Global descriptors of images with an EffiVGG model (.npy + names).
     Embed(embed::EmbedArgs),
+    /// Top-K gallery tiles per query from `skyloc embed` descriptors
+    /// (a ranked-list file for `skyloc eval retrieval`).
+    Retrieve(retrieve::RetrieveArgs),
     /// Train the learned stages (CPU).
     #[command(subcommand)]
     Train(train::TrainCommand),
@@ -195,6 +199,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(cmd) => eval::run(cmd)?,
         Command::Enhance(args) => enhance::run(args)?,
         Command::Embed(args) => embed::run(args)?,
+        Command::Retrieve(args) => retrieve::run(args)?,
         Command::Train(cmd) => train::run(cmd)?,
         Command::BenchRead { file, repeat } => bench_read(&file, repeat)?,
     }

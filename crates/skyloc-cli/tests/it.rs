@@ -402,6 +402,20 @@ fn embed_writes_unit_descriptors_and_names_and_rejects_bad_input() {
     // Names in row order (sorted file names).
     let names = std::fs::read_to_string(dir.path().join("d.txt")).unwrap();
     assert_eq!(names, "a.png\nb.png\n");
+    // Retrieval of the images against themselves: each is its own top-1.
+    let ranked = dir.path().join("ranked.txt");
+    let r = skyloc(&[
+        "retrieve",
+        out.to_str().unwrap(),
+        out.to_str().unwrap(),
+        "-k",
+        "2",
+        "-o",
+        ranked.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let lists = std::fs::read_to_string(&ranked).unwrap();
+    assert_eq!(lists, "a.png a.png b.png\nb.png b.png a.png\n");
     // A corrupt image and a missing folder: exit 2, one line naming it.
     let bad = dir.path().join("bad.png");
     std::fs::write(&bad, b"\x89PNG broken").unwrap();
