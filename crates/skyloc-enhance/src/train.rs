@@ -183,7 +183,11 @@ fn run(
             metrics,
         })
     };
-    let report = train(&mut model, &params.train, run_dir, &mut step_fn, progress)?;
+    // The checkpoint also belongs to the network, data and loss settings.
+    let mut config = params.train.clone();
+    config.context =
+        skyloc_nn::train::context_digest(&(&params.net, &params.data, &params.loss, params.crop))?;
+    let report = train(&mut model, &config, run_dir, &mut step_fn, progress)?;
     let trained = model.to_graph()?;
     let onnx = run_dir.join(ONNX_FILE);
     skyloc_nn::onnx::write_onnx(&trained, &onnx)?;

@@ -557,9 +557,18 @@ fn run(
         })
     };
     let mut progress_plain = |r: &LogRecord| progress(r);
+    // The checkpoint also belongs to the network, input and loss settings.
+    let mut config = params.train.clone();
+    config.context = skyloc_nn::train::context_digest(&(
+        &params.net,
+        params.net_seed,
+        params.size,
+        params.weighted,
+        params.augment,
+    ))?;
     let report = train(
         &mut model,
-        &params.train,
+        &config,
         run_dir,
         &mut step_fn,
         &mut progress_plain,

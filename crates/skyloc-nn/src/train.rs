@@ -15,7 +15,7 @@ mod schedule;
 pub use checkpoint::{load_checkpoint, save_checkpoint};
 pub use graph::CandleGraph;
 pub use optim::{AdamW, AdamWParams};
-pub use run::{LogRecord, StepOutput, TrainConfig, TrainReport, train};
+pub use run::{LogRecord, StepOutput, TrainConfig, TrainReport, context_digest, train};
 pub use schedule::CosineSchedule;
 
 use std::path::Path;

@@ -74,6 +74,17 @@ pub struct TrainConfig {
     pub log_every: u64,
     /// Clip the global gradient L2 norm to this.
     pub grad_clip: Option<f64>,
+    /// What else defines the run (network, data, loss settings): callers
+    /// put [`context_digest`] of those here, so that a checkpoint resumes
+    /// only under the same ones (empty: only the fields above count).
+    #[serde(default)]
+    pub context: String,
+}
+
+/// The blake3 digest (hex) of `settings` as JSON, for [`TrainConfig::context`].
+pub fn context_digest<T: Serialize>(settings: &T) -> Result<String> {
+    let j = serde_json::to_vec(settings).map_err(Error::train)?;
+    Ok(blake3::hash(&j).to_hex().to_string())
 }
 
 impl Default for TrainConfig {
@@ -89,6 +100,7 @@ impl Default for TrainConfig {
             checkpoint_every: DEFAULT_CHECKPOINT_EVERY,
             log_every: DEFAULT_LOG_EVERY,
             grad_clip: None,
+            context: String::new(),
         }
     }
 }
@@ -602,8 +614,26 @@ mod tests {
         assert_eq!(steps(a.path()), vec![5, 10, 15, 20]);
         assert_eq!(steps(b.path()), vec![5, 10, 15, 20]);
 
+        // Another context (network / data settings) in the same folder: refused.
+        let other_context = TrainConfig {
+            context: context_digest(&"another network").unwrap(),
+            ..cfg.clone()
+        };
+        match train(
+            &mut mb,
+            &other_context,
+            b.path(),
+            &mut |m, k, r| mse_step(m, k, r, 4),
+            &mut |_| {},
+        ) {
+            Err(Error::Checkpoint { reason, .. }) => assert!(reason.contains("another config")),
+            r => panic!("expected a checkpoint error, got {r:?}"),
+        }
         // Another config in the same folder: refused.
-        let other = TrainConfig { seed: 1, ..cfg };
+        let other = TrainConfig {
+            seed: 1,
+            ..cfg.clone()
+        };
         match train(
             &mut mb,
             &other,
