@@ -4,7 +4,6 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
 use clap::Args;
 use skyloc_features::data::{ImageStack, load_stack};
 use skyloc_features::train::{DEFAULT_SIZE, embed_stack};
@@ -39,27 +38,7 @@ pub struct EmbedArgs {
 fn images(inputs: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
     let mut out = Vec::new();
     for input in inputs {
-        if input.is_dir() {
-            let mut v: Vec<PathBuf> = std::fs::read_dir(input)
-                .with_context(|| input.display().to_string())?
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|p| {
-                    let ext = skyloc_core::fsutil::extension_lower(p);
-                    matches!(ext.as_str(), "png" | "jpg" | "jpeg" | "tif" | "tiff")
-                })
-                .collect();
-            v.sort();
-            if v.is_empty() {
-                return Err(
-                    BadInput(format!("{}: no PNG, JPEG or TIFF images", input.display())).into(),
-                );
-            }
-            out.extend(v);
-        } else if input.exists() {
-            out.push(input.clone());
-        } else {
-            return Err(BadInput(format!("{}: no such file or folder", input.display())).into());
-        }
+        out.extend(crate::enhance::images_in(input)?);
     }
     Ok(out)
 }

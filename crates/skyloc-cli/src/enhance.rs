@@ -50,7 +50,9 @@ fn bad(e: skyloc_enhance::Error) -> anyhow::Error {
     }
 }
 
-fn images_in(input: &Path) -> anyhow::Result<Vec<PathBuf>> {
+/// `input` itself, or the PNG / JPEG / TIFF files of the folder `input`
+/// (sorted); a missing path or an empty folder is a [`BadInput`].
+pub(crate) fn images_in(input: &Path) -> anyhow::Result<Vec<PathBuf>> {
     if !input.is_dir() {
         if !input.exists() {
             return Err(BadInput(format!("{}: no such file or folder", input.display())).into());
