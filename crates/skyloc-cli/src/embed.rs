@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use clap::Args;
 use skyloc_features::data::{ImageStack, load_stack};
 use skyloc_features::train::{DEFAULT_SIZE, embed_stack};
-use skyloc_nn::infer::{BackendKind, InferOptions, Model};
+use skyloc_nn::infer::Model;
 
 use crate::BadInput;
 
@@ -49,15 +49,7 @@ fn names_path(out: &Path) -> PathBuf {
 
 /// Runs `skyloc embed`.
 pub fn run(args: EmbedArgs) -> anyhow::Result<()> {
-    let backend: BackendKind = args
-        .backend
-        .parse()
-        .map_err(|e| BadInput(format!("--backend {}: {e}", args.backend)))?;
-    let opts = InferOptions {
-        backend,
-        threads: args.threads,
-        ..InferOptions::default()
-    };
+    let opts = crate::enhance::infer_options(&args.backend, args.threads)?;
     let (model, name, size) = match &args.model {
         Some(p) => (
             Model::load(p, &opts).map_err(|e| BadInput(e.to_string()))?,

@@ -50,6 +50,19 @@ fn bad(e: skyloc_enhance::Error) -> anyhow::Error {
     }
 }
 
+/// Inference options from `--backend` and `--threads` (shared by the
+/// commands that run a model); an unknown backend is a [`BadInput`].
+pub(crate) fn infer_options(backend: &str, threads: usize) -> anyhow::Result<InferOptions> {
+    let backend: BackendKind = backend
+        .parse()
+        .map_err(|e| BadInput(format!("--backend {backend}: {e}")))?;
+    Ok(InferOptions {
+        backend,
+        threads,
+        ..InferOptions::default()
+    })
+}
+
 /// `input` itself, or the PNG / JPEG / TIFF files of the folder `input`
 /// (sorted); a missing path or an empty folder is a [`BadInput`].
 pub(crate) fn images_in(input: &Path) -> anyhow::Result<Vec<PathBuf>> {
@@ -76,15 +89,7 @@ pub(crate) fn images_in(input: &Path) -> anyhow::Result<Vec<PathBuf>> {
 
 /// Runs `skyloc enhance`.
 pub fn run(args: EnhanceArgs) -> anyhow::Result<()> {
-    let backend: BackendKind = args
-        .backend
-        .parse()
-        .map_err(|e| BadInput(format!("--backend {}: {e}", args.backend)))?;
-    let opts = InferOptions {
-        backend,
-        threads: args.threads,
-        ..InferOptions::default()
-    };
+    let opts = infer_options(&args.backend, args.threads)?;
     let params = EnhanceParams {
         strength: args.strength,
         gate_luminance: args.gate,
