@@ -175,6 +175,27 @@ fn demo(out: &Path) -> anyhow::Result<()> {
             &enhanced.to_string_lossy(),
         ],
     )?;
+    // The whole localisation pipeline with the shipped models (enhance,
+    // retrieve, regress, ICP against the DSM), day and night, evaluated
+    // against the flight's ground truth.
+    for (variant, name) in [(None, "poses-day.txt"), (Some("night"), "poses-night.txt")] {
+        let poses = out.join(name);
+        let poses_s = poses.to_string_lossy();
+        let mut args = vec![
+            "localize",
+            &flight_s,
+            "--map",
+            &dataset_s,
+            "--dsm-from",
+            &flight_s,
+            "-o",
+            &poses_s,
+        ];
+        if let Some(v) = variant {
+            args.extend(["--variant", v]);
+        }
+        skyloc(&bin, &args)?;
+    }
     eprintln!("demo outputs are in {}", out.display());
     Ok(())
 }

@@ -8,6 +8,7 @@ mod embed;
 mod enhance;
 mod eval;
 mod generate;
+mod localize;
 mod register;
 mod retrieve;
 mod sim;
@@ -87,6 +88,9 @@ enum Command {
     /// Top-K gallery tiles per query from `skyloc embed` descriptors
     /// (a ranked-list file for `skyloc eval retrieval`).
     Retrieve(retrieve::RetrieveArgs),
+    /// Poses of drone frames against a map: enhance, retrieve, regress,
+    /// refine with ICP (pose file + JSON report; evaluated on flights).
+    Localize(localize::LocalizeArgs),
     /// Train the learned stages (CPU).
     #[command(subcommand)]
     Train(train::TrainCommand),
@@ -200,6 +204,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Enhance(args) => enhance::run(args)?,
         Command::Embed(args) => embed::run(args)?,
         Command::Retrieve(args) => retrieve::run(args)?,
+        Command::Localize(args) => localize::run(args)?,
         Command::Train(cmd) => train::run(cmd)?,
         Command::BenchRead { file, repeat } => bench_read(&file, repeat)?,
     }

@@ -10,6 +10,7 @@ use clap::{Args, Subcommand};
 use skyloc_enhance::train::{TrainEnhanceParams, train_enhancer};
 use skyloc_features::train::{TrainFeaturesParams, markdown, train_features};
 use skyloc_nn::train::LogRecord;
+use skyloc_pose::train::{TrainPoseParams, train_pose};
 
 /// `skyloc train ...`.
 #[derive(Debug, Subcommand)]
@@ -18,6 +19,55 @@ pub enum TrainCommand {
     Enhance(TrainEnhanceArgs),
     /// Train EffiVGG descriptors for drone -> satellite retrieval.
     Features(TrainFeaturesArgs),
+    /// Train the pose head (on the shipped EffiVGG) on rendered flights.
+    Pose(TrainPoseArgs),
+}
+
+/// Arguments of `skyloc train pose`.
+#[derive(Debug, Args)]
+pub struct TrainPoseArgs {
+    /// Training flight folder(s) (`skyloc sim flight`), over one map.
+    #[arg(long = "flight", required = true)]
+    pub flights: Vec<PathBuf>,
+    /// Held-out flight folder(s) over the same map, evaluated at the end.
+    #[arg(long = "test")]
+    pub tests: Vec<PathBuf>,
+    /// Run folder (resumed when it holds a checkpoint of the same config).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Training steps.
+    #[arg(long)]
+    pub steps: Option<u64>,
+    /// Frames per batch (pairs x 2).
+    #[arg(long)]
+    pub batch: Option<usize>,
+    /// Views per training frame (clean, night, augmentations).
+    #[arg(long)]
+    pub copies: Option<usize>,
+    /// Seed of the batches, views and head initialisation.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Final weight of the consistency loss (0: off, the ablation).
+    #[arg(long)]
+    pub consistency: Option<f64>,
+    /// No channel attention (ablation).
+    #[arg(long)]
+    pub no_attention: bool,
+    /// No night renderings among the training views.
+    #[arg(long)]
+    pub no_night: bool,
+    /// No 180-degree pose augmentation.
+    #[arg(long)]
+    pub no_half_turn: bool,
+    /// Hidden units of each head's fully connected layer.
+    #[arg(long)]
+    pub hidden: Option<usize>,
+    /// Peak learning rate.
+    #[arg(long)]
+    pub lr: Option<f64>,
+    /// CPU threads (0 = all).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
 }
 
 /// Arguments of `skyloc train features`.
@@ -156,6 +206,46 @@ pub fn run(cmd: TrainCommand) -> anyhow::Result<()> {
                 report.steps_run,
                 report.final_loss,
                 report.reparam_max_abs_diff
+            );
+        }
+        TrainCommand::Pose(a) => {
+            let mut p = TrainPoseParams::default();
+            if let Some(s) = a.steps {
+                p.train.steps = s;
+            }
+            if let Some(b) = a.batch {
+                p.train.batch_size = b;
+            }
+            if let Some(c) = a.copies {
+                p.copies = c;
+            }
+            if let Some(s) = a.seed {
+                p.train.seed = s;
+                p.head_seed = s;
+            }
+            if let Some(c) = a.consistency {
+                p.consistency_weight = c;
+            }
+            p.head.attention = !a.no_attention;
+            p.variants = !a.no_night;
+            p.half_turn = !a.no_half_turn;
+            if let Some(h) = a.hidden {
+                p.head.hidden = h;
+            }
+            if let Some(lr) = a.lr {
+                p.train.lr_max = lr;
+            }
+            p.threads = a.threads;
+            let note = |s: &str| eprintln!("{s}");
+            let report = train_pose(&p, &a.flights, &a.tests, &a.out, &mut log_line, &note)?;
+            println!("{}", skyloc_pose::eval::markdown(&report.results));
+            println!(
+                "wrote {} ({} head parameters, {} views of {} frames, final loss {:.4})",
+                a.out.join(skyloc_pose::train::POSE_ONNX).display(),
+                report.head_parameters,
+                report.train_views,
+                report.train_frames,
+                report.final_loss
             );
         }
     }

@@ -430,3 +430,88 @@ fn embed_writes_unit_descriptors_and_names_and_rejects_bad_input() {
         assert!(!err.contains("panicked"), "{err}");
     }
 }
+
+#[test]
+fn localize_writes_poses_and_a_report_and_names_a_bad_map() {
+    let dir = tempfile::tempdir().unwrap();
+    let map = dir.path().join("map");
+    std::fs::create_dir_all(map.join("satellite")).unwrap();
+    for name in ["a.png", "b.png"] {
+        image::RgbImage::from_fn(64, 64, |x, y| {
+            image::Rgb([(x * 4) as u8, (y * 4) as u8, 90])
+        })
+        .save(map.join("satellite").join(name))
+        .unwrap();
+    }
+    std::fs::write(
+        map.join("tiles.json"),
+        r#"{"tiles": [{"name": "a.png", "bounds": [[0, 0], [1500, 3000]]},
+                      {"name": "b.png", "bounds": [[1500, 0], [3000, 3000]]}]}"#,
+    )
+    .unwrap();
+    let img = dir.path().join("frame.png");
+    image::RgbImage::from_fn(128, 96, |x, y| {
+        image::Rgb([(x * 2) as u8, (y * 2) as u8, 60])
+    })
+    .save(&img)
+    .unwrap();
+    let out = dir.path().join("poses.txt");
+    let r = skyloc(&[
+        "localize",
+        img.to_str().unwrap(),
+        "--map",
+        map.to_str().unwrap(),
+        "--no-icp",
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let text = std::fs::read_to_string(&out).unwrap();
+    let fields: Vec<&str> = text.split_whitespace().collect();
+    assert_eq!(fields.len(), 8, "{text}");
+    assert_eq!(fields[0], "frame");
+    let q: Vec<f64> = fields[1..5].iter().map(|v| v.parse().unwrap()).collect();
+    assert!((q.iter().map(|v| v * v).sum::<f64>() - 1.0).abs() < 1e-9);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.with_extension("json")).unwrap())
+            .unwrap();
+    assert_eq!(report["localised"], 1);
+    assert!(report["frames_detail"][0]["tile"].is_string());
+    // ICP asked for on plain images: not localised, with the reason.
+    let r = skyloc(&[
+        "localize",
+        img.to_str().unwrap(),
+        "--map",
+        map.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert!(r.status.success());
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.with_extension("json")).unwrap())
+            .unwrap();
+    assert_eq!(report["localised"], 0);
+    assert!(
+        report["frames_detail"][0]["reason"]
+            .as_str()
+            .unwrap()
+            .contains("depth")
+    );
+    // A map folder without tiles.json: exit 2, naming the file.
+    std::fs::remove_file(map.join("tiles.json")).unwrap();
+    let r = skyloc(&[
+        "localize",
+        img.to_str().unwrap(),
+        "--map",
+        map.to_str().unwrap(),
+        "--no-icp",
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(r.status.code(), Some(2));
+    let err = String::from_utf8(r.stderr).unwrap();
+    assert!(
+        err.contains("tiles.json") && !err.contains("panicked"),
+        "{err}"
+    );
+}

@@ -4,6 +4,9 @@
 
 use skyloc_nn::infer::{InferOptions, Model};
 
+use skyloc_nn::Graph;
+
+use crate::model::{EffiVggParams, build_deploy_skeleton};
 use crate::train::TrainFeaturesReport;
 use crate::{Error, Result};
 
@@ -30,6 +33,38 @@ pub fn input_size() -> Result<usize> {
         .ok_or_else(|| Error::train("model/config.json has no size"))
 }
 
+/// The architecture of the shipped model (from its configuration).
+pub fn params() -> Result<EffiVggParams> {
+    let c: serde_json::Value = serde_json::from_str(CONFIG).map_err(Error::train)?;
+    serde_json::from_value(c["net"].clone()).map_err(Error::train)
+}
+
+/// The shipped deploy graph itself (the fused skeleton with the ONNX
+/// initializers as parameters), e.g. to prune it to its stage outputs
+/// ([`crate::model::stage_output_names`]) and put another head on it.
+pub fn graph() -> Result<Graph> {
+    let p = params()?;
+    let mut g = build_deploy_skeleton(&p)?;
+    let init = skyloc_nn::onnx::read_initializers(MODEL, std::path::Path::new(NAME))?;
+    for (name, t) in g.params.iter_mut() {
+        let src = init.get(name).ok_or_else(|| Error::Graph {
+            graph: NAME.into(),
+            reason: format!("initializer {name} missing"),
+        })?;
+        if src.shape != t.shape {
+            return Err(Error::Graph {
+                graph: NAME.into(),
+                reason: format!(
+                    "initializer {name}: shape {:?}, want {:?}",
+                    src.shape, t.shape
+                ),
+            });
+        }
+        *t = src.clone();
+    }
+    Ok(g)
+}
+
 /// The shipped training report.
 pub fn report() -> Result<TrainFeaturesReport> {
     serde_json::from_str(METRICS).map_err(Error::train)
@@ -52,7 +87,7 @@ mod tests {
             (0..2 * 3 * s * s).map(|_| rng.normal() as f32).collect(),
         )
         .unwrap();
-        let d = m.run(&[x]).unwrap().swap_remove(0);
+        let d = m.run(std::slice::from_ref(&x)).unwrap().swap_remove(0);
         assert_eq!(d.shape, vec![2, 256]);
         for row in d.data.chunks(256) {
             let n: f32 = row.iter().map(|v| v * v).sum();
@@ -66,5 +101,11 @@ mod tests {
         assert!(trained >= 3.0 * r1("EffiVGG untrained"), "{r:?}");
         assert!(trained >= 3.0 * r1("raw pixels 16x16"), "{r:?}");
         assert!(r.reparam_max_abs_diff < 1e-4);
+
+        // The graph rebuilt from the ONNX initializers is the same model.
+        let g = graph().unwrap();
+        let want = m.run(std::slice::from_ref(&x)).unwrap().swap_remove(0);
+        let got = skyloc_nn::reference::run(&g, &[x]).unwrap().swap_remove(0);
+        assert!(want.max_abs_diff(&got).unwrap() < 1e-4);
     }
 }

@@ -229,6 +229,13 @@ fn head(b: &mut GraphBuilder, params: &EffiVggParams, x: &Value) -> Value {
     d
 }
 
+/// Names of the stage outputs (the last block's ReLU of every stage), in
+/// stage order: stage `s` has `widths[s]` channels at stride
+/// `STAGE_STRIDE^(s+1)`. The same in the training and the deploy graph.
+pub fn stage_output_names(params: &EffiVggParams) -> [String; STAGES] {
+    std::array::from_fn(|s| format!("s{s}.b{}.relu", params.blocks[s].saturating_sub(1)))
+}
+
 /// The training-time (multi-branch) graph with seeded initial parameters.
 pub fn build_train(params: &EffiVggParams, seed: u64) -> Result<Graph> {
     params.validate()?;
@@ -267,8 +274,10 @@ pub fn build_train(params: &EffiVggParams, seed: u64) -> Result<Graph> {
     Ok(b.finish()?)
 }
 
-/// The deploy graph skeleton (fused blocks), parameters not yet filled in.
-fn build_deploy_skeleton(params: &EffiVggParams) -> Result<Graph> {
+/// The deploy graph skeleton (fused blocks) with seeded placeholder
+/// parameters: fill them from a trained deploy model (e.g. its ONNX
+/// initializers) or with [`reparameterize`].
+pub fn build_deploy_skeleton(params: &EffiVggParams) -> Result<Graph> {
     let mut b = GraphBuilder::new("effivgg-deploy", 0, params.contract());
     let mut x = b.input(INPUT_NAME, IMAGE_CHANNELS);
     for spec in params.block_plan() {

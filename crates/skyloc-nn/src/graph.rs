@@ -242,6 +242,104 @@ impl Graph {
         Ok(())
     }
 
+    /// The sub-graph that computes `outputs` (value names of this graph):
+    /// only the nodes they depend on, and only the parameters and buffers
+    /// those nodes read. Inputs, name and contract are kept. Errors when an
+    /// output is not a value of the graph.
+    pub fn pruned(&self, outputs: &[&str]) -> Result<Graph> {
+        let mut needed: BTreeSet<&str> = outputs.iter().copied().collect();
+        let mut keep = vec![false; self.nodes.len()];
+        for (i, node) in self.nodes.iter().enumerate().rev() {
+            if needed.contains(node.output.as_str()) {
+                keep[i] = true;
+                needed.extend(node.inputs.iter().map(String::as_str));
+            }
+        }
+        let computed: BTreeSet<&str> = self
+            .nodes
+            .iter()
+            .map(|n| n.output.as_str())
+            .chain(self.inputs.iter().map(|(n, _)| n.as_str()))
+            .collect();
+        if let Some(o) = outputs.iter().find(|o| !computed.contains(**o)) {
+            return Err(self.err(format!("cannot prune to {o}: not a value of the graph")));
+        }
+        let nodes: Vec<Node> = self
+            .nodes
+            .iter()
+            .zip(&keep)
+            .filter(|(_, k)| **k)
+            .map(|(n, _)| n.clone())
+            .collect();
+        let used: BTreeSet<&str> = nodes.iter().flat_map(|n| n.op.param_names()).collect();
+        let g = Graph {
+            name: self.name.clone(),
+            inputs: self.inputs.clone(),
+            outputs: outputs.iter().map(|o| (*o).to_owned()).collect(),
+            params: self
+                .params
+                .iter()
+                .filter(|(k, _)| used.contains(k.as_str()))
+                .map(|(k, v)| (k.clone(), v.clone()))
+                .collect(),
+            buffers: self
+                .buffers
+                .iter()
+                .filter(|k| used.contains(k.as_str()))
+                .cloned()
+                .collect(),
+            nodes,
+            contract: self.contract.clone(),
+        };
+        g.validate()?;
+        Ok(g)
+    }
+
+    /// `second` fed by `self`: every input of `second` must be a value
+    /// computed by `self` (same name and channel count is the caller's
+    /// contract). The result has `self`'s inputs, `second`'s outputs, both
+    /// node lists and both parameter sets (a name in both is an error), and
+    /// the given name and contract.
+    pub fn chain(&self, second: &Graph, name: &str, contract: ModelContract) -> Result<Graph> {
+        let produced: BTreeSet<&str> = self
+            .nodes
+            .iter()
+            .map(|n| n.output.as_str())
+            .chain(self.inputs.iter().map(|(n, _)| n.as_str()))
+            .collect();
+        if let Some((i, _)) = second
+            .inputs
+            .iter()
+            .find(|(i, _)| !produced.contains(i.as_str()))
+        {
+            return Err(self.err(format!(
+                "cannot chain {}: its input {i} is not a value of {}",
+                second.name, self.name
+            )));
+        }
+        if let Some(k) = second.params.keys().find(|k| self.params.contains_key(*k)) {
+            return Err(self.err(format!(
+                "cannot chain {}: parameter {k} is in both graphs",
+                second.name
+            )));
+        }
+        let mut params = self.params.clone();
+        params.extend(second.params.iter().map(|(k, v)| (k.clone(), v.clone())));
+        let mut buffers = self.buffers.clone();
+        buffers.extend(second.buffers.iter().cloned());
+        let g = Graph {
+            name: name.to_owned(),
+            inputs: self.inputs.clone(),
+            outputs: second.outputs.clone(),
+            nodes: self.nodes.iter().chain(&second.nodes).cloned().collect(),
+            params,
+            buffers,
+            contract,
+        };
+        g.validate()?;
+        Ok(g)
+    }
+
     fn check_param_shapes(&self, node: &Node) -> Result<()> {
         let shape = |n: &str| {
             self.params
@@ -536,6 +634,38 @@ mod tests {
         let g = b.finish().unwrap();
         assert_eq!(g.param_count(), 8 * 3 * 9 + 8 + 8 + 8);
         assert_eq!(g.buffers.len(), 2);
+    }
+
+    #[test]
+    fn pruned_keeps_only_what_an_output_needs_and_chain_rejoins() {
+        let mut b = GraphBuilder::new("t", 1, contract());
+        let x = b.input("x", 3);
+        let c = b.conv("c", &x, 4, 3, 1, 1, true);
+        let r = b.relu("r", &c);
+        let h = b.conv("h", &r, 2, 1, 1, 1, true);
+        b.output(&h);
+        let g = b.finish().unwrap();
+        let p = g.pruned(&["r"]).unwrap();
+        assert_eq!(p.nodes.len(), 2);
+        assert_eq!(p.outputs, vec!["r".to_owned()]);
+        assert!(
+            p.params.keys().all(|k| k.starts_with("c.")),
+            "{:?}",
+            p.params.keys()
+        );
+        assert!(g.pruned(&["nope"]).is_err());
+
+        let mut hb = GraphBuilder::new("head", 2, contract());
+        let ri = hb.input("r", 4);
+        let o = hb.conv("o", &ri, 1, 1, 1, 1, true);
+        hb.output(&o);
+        let head = hb.finish().unwrap();
+        let joined = p.chain(&head, "joined", contract()).unwrap();
+        assert_eq!(joined.inputs, vec![("x".to_owned(), 3)]);
+        assert_eq!(joined.outputs, vec!["o".to_owned()]);
+        assert_eq!(joined.nodes.len(), 3);
+        // A head reading a value the first graph lacks is refused.
+        assert!(head.chain(&head, "bad", contract()).is_err());
     }
 
     #[test]

@@ -52,6 +52,56 @@ pub fn read_contract(path: &Path) -> Result<ModelContract> {
     contract_of(&proto, path)
 }
 
+/// The float initializers of ONNX `bytes` (as [`write_onnx`] writes them:
+/// little-endian `raw_data`, or `float_data`) by name; `path` names the
+/// source in errors. With [`Graph`] skeletons built from the same
+/// hyper-parameters this recovers a shipped model's parameters.
+pub fn read_initializers(
+    bytes: &[u8],
+    path: &Path,
+) -> Result<std::collections::BTreeMap<String, crate::Tensor>> {
+    let proto = decode_model(bytes, path)?;
+    let model_err = |reason: String| Error::Model {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let mut out = std::collections::BTreeMap::new();
+    let graph = proto
+        .graph
+        .as_ref()
+        .ok_or_else(|| model_err("no graph".into()))?;
+    for t in &graph.initializer {
+        if t.data_type != DataType::Float as i32 {
+            continue;
+        }
+        let shape: Vec<usize> = t
+            .dims
+            .iter()
+            .map(|&d| usize::try_from(d))
+            .collect::<std::result::Result<_, _>>()
+            .map_err(|_| model_err(format!("initializer {}: negative dimension", t.name)))?;
+        let data: Vec<f32> = if !t.raw_data.is_empty() {
+            if t.raw_data.len() % 4 != 0 {
+                return Err(model_err(format!(
+                    "initializer {}: raw data of {} bytes is not f32",
+                    t.name,
+                    t.raw_data.len()
+                )));
+            }
+            t.raw_data
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect()
+        } else {
+            t.float_data.clone()
+        };
+        let tensor = crate::Tensor::new(shape, data)
+            .map_err(|e| model_err(format!("initializer {}: {e}", t.name)))?;
+        out.insert(t.name.clone(), tensor);
+    }
+    Ok(out)
+}
+
 /// Decodes ONNX bytes; `path` names the source in errors. Errors unless the
 /// bytes are a protobuf `ModelProto` with a graph.
 pub(crate) fn decode_model(bytes: &[u8], path: &Path) -> Result<ModelProto> {
@@ -647,6 +697,22 @@ mod tests {
             multiple_of: 1,
         };
         assert_eq!(dims, vec![want("N"), Dim::Fixed(2), want("H"), want("W")]);
+    }
+
+    #[test]
+    fn initializers_read_back_exactly() {
+        let g = small_graph();
+        let bytes = to_onnx_bytes(&g).unwrap();
+        let back = read_initializers(&bytes, Path::new("mem.onnx")).unwrap();
+        for (k, v) in &g.params {
+            if g.nodes
+                .iter()
+                .any(|n| n.op.param_names().contains(&k.as_str()))
+            {
+                assert_eq!(back.get(k), Some(v), "{k}");
+            }
+        }
+        assert!(read_initializers(b"junk", Path::new("junk.onnx")).is_err());
     }
 
     #[test]

@@ -1,0 +1,307 @@
+//! `skyloc localize`: poses of drone frames against a map (dataset tiles +
+//! map cloud): enhance -> retrieve -> regress -> ICP refine
+//! (`skyloc_pose::localize`). Writes `name qw qx qy qz tx ty tz` lines
+//! (world-to-camera; localised frames only) and a JSON report beside them
+//! (per-frame confidence, reason, best tile, ICP). With a flight folder as
+//! input, its ground truth gives the evaluation table.
+
+use std::path::PathBuf;
+
+use clap::Args;
+use serde_json::json;
+use skyloc_core::flight::Flight;
+use skyloc_enhance::{EnhanceParams, Enhancer};
+use skyloc_pose::data::{load_flight, read_rgb};
+use skyloc_pose::eval::{evaluate, markdown};
+use skyloc_pose::localize::{
+    DEFAULT_LOW_LIGHT_LUMINANCE, EnhanceMode, FrameInput, LocalizeParams, Localizer, MapIndex,
+    dsm_cloud,
+};
+use skyloc_pose::regress::PoseRegressor;
+
+use crate::BadInput;
+
+/// Arguments of `skyloc localize`.
+#[derive(Debug, Args)]
+pub struct LocalizeArgs {
+    /// A flight folder (flight.json: images, depth, intrinsics, ground
+    /// truth) or images / folders of images.
+    #[arg(required = true)]
+    pub inputs: Vec<PathBuf>,
+    /// The map: a dataset folder from `skyloc dataset build` (tiles.json,
+    /// satellite/).
+    #[arg(long)]
+    pub map: PathBuf,
+    /// DSM GeoTIFF(s) of the map, for the ICP map cloud.
+    #[arg(long)]
+    pub dsm: Vec<PathBuf>,
+    /// Take the DSM from this flight folder's map (flight.json `map.dsm`).
+    #[arg(long)]
+    pub dsm_from: Option<PathBuf>,
+    /// Use every n-th DSM cell for the map cloud.
+    #[arg(long, default_value_t = 4)]
+    pub dsm_step: usize,
+    /// Pose model (default: the shipped one).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Localise this variant of a flight's frames (e.g. `night`).
+    #[arg(long)]
+    pub variant: Option<String>,
+    /// Output pose file; the report goes to the same path with `.json`.
+    #[arg(short, long)]
+    pub out: PathBuf,
+    /// No enhancement.
+    #[arg(long)]
+    pub no_enhance: bool,
+    /// No retrieval.
+    #[arg(long)]
+    pub no_retrieval: bool,
+    /// No regression (the retrieval-only baseline).
+    #[arg(long)]
+    pub no_regression: bool,
+    /// No ICP refinement.
+    #[arg(long)]
+    pub no_icp: bool,
+    /// Start from each flight frame's prior pose (noisy GNSS/IMU) and refine
+    /// it with ICP only.
+    #[arg(long)]
+    pub from_prior: bool,
+    /// Keep the regressed position even outside every retrieved tile.
+    #[arg(long)]
+    pub no_snap: bool,
+    /// Altitude of the retrieval-only pose, metres (map frame z).
+    #[arg(long)]
+    pub altitude: Option<f64>,
+    /// Inference backend: tract or onnxruntime.
+    #[arg(long, default_value = "tract")]
+    pub backend: String,
+    /// Inference threads (0 = engine default).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+}
+
+type FrameFiles = (
+    String,
+    PathBuf,
+    Option<PathBuf>,
+    Option<skyloc_core::camera::Intrinsics>,
+    Option<skyloc_core::pose::Pose>,
+);
+
+struct Input {
+    frames: Vec<FrameFiles>,
+    gt: Option<Vec<skyloc_core::pose::Pose>>,
+}
+
+fn gather(args: &LocalizeArgs) -> anyhow::Result<Input> {
+    if let [one] = args.inputs.as_slice()
+        && one.join("flight.json").exists()
+    {
+        let (flight, samples) = load_flight(one).map_err(|e| BadInput(e.to_string()))?;
+        let mut frames = Vec::new();
+        for (s, f) in samples.iter().zip(&flight.frames) {
+            let image = match &args.variant {
+                Some(v) => s
+                    .variants
+                    .iter()
+                    .find(|(k, _)| k == v)
+                    .map(|(_, p)| p.clone())
+                    .ok_or_else(|| {
+                        BadInput(format!(
+                            "{}: frame {} has no variant '{v}'",
+                            one.display(),
+                            s.name
+                        ))
+                    })?,
+                None => s.image.clone(),
+            };
+            let k = flight.intrinsics(f).map_err(|e| BadInput(e.to_string()))?;
+            frames.push((s.name.clone(), image, s.depth.clone(), Some(k), s.prior));
+        }
+        return Ok(Input {
+            frames,
+            gt: Some(samples.iter().map(|s| s.pose).collect()),
+        });
+    }
+    let mut frames = Vec::new();
+    for i in &args.inputs {
+        for p in crate::enhance::images_in(i)? {
+            let name = p.file_stem().map_or_else(
+                || p.display().to_string(),
+                |s| s.to_string_lossy().into_owned(),
+            );
+            frames.push((name, p, None, None, None));
+        }
+    }
+    Ok(Input { frames, gt: None })
+}
+
+fn map_cloud(args: &LocalizeArgs) -> anyhow::Result<Option<Vec<[f64; 3]>>> {
+    let mut files = args.dsm.clone();
+    if let Some(f) = &args.dsm_from {
+        let flight = Flight::read(f).map_err(|e| BadInput(e.to_string()))?;
+        files.extend(flight.map.dsm.iter().map(|d| Flight::resolve(f, d)));
+    }
+    if files.is_empty() {
+        return Ok(None);
+    }
+    Ok(Some(
+        dsm_cloud(&files, args.dsm_step).map_err(|e| BadInput(e.to_string()))?,
+    ))
+}
+
+/// Runs `skyloc localize`.
+pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
+    let opts = crate::enhance::infer_options(&args.backend, args.threads)?;
+    let regressor = match &args.model {
+        Some(p) => PoseRegressor::load(p, &opts).map_err(|e| BadInput(e.to_string()))?,
+        None => skyloc_pose::builtin::regressor(&opts)?,
+    };
+    let features = skyloc_features::builtin::model(&opts)?;
+    let size = skyloc_features::builtin::input_size()?;
+    let input = gather(&args)?;
+    let cloud = if args.no_icp { None } else { map_cloud(&args)? };
+    eprintln!(
+        "map: {} (embedding tiles{})",
+        args.map.display(),
+        cloud
+            .as_ref()
+            .map_or(String::new(), |c| format!(", {} cloud points", c.len()))
+    );
+    let map = MapIndex::build(&args.map, &features, size, cloud.as_deref())
+        .map_err(|e| BadInput(e.to_string()))?;
+    let enhancer = Enhancer::builtin(
+        &opts,
+        EnhanceParams {
+            gate_luminance: DEFAULT_LOW_LIGHT_LUMINANCE,
+            ..EnhanceParams::default()
+        },
+    )?;
+    let params = LocalizeParams {
+        enhance: if args.no_enhance {
+            EnhanceMode::Off
+        } else {
+            EnhanceMode::Auto
+        },
+        retrieval: !args.no_retrieval,
+        regression: !args.no_regression,
+        snap_to_tile: !args.no_snap,
+        coarse_from_prior: args.from_prior,
+        icp: !args.no_icp,
+        retrieval_altitude_m: args.altitude,
+        ..LocalizeParams::default()
+    };
+    let loc = Localizer {
+        params,
+        regressor: Some(&regressor),
+        features: Some((&features, size)),
+        enhancer: Some(&enhancer),
+        map: &map,
+    };
+    let mut lines = String::new();
+    let mut report = Vec::new();
+    let mut estimates = Vec::new();
+    let mut ms = Vec::new();
+    let mut icp_s = Vec::new();
+    let n = input.frames.len();
+    for (i, (name, image, depth, k, prior)) in input.frames.iter().enumerate() {
+        let img = read_rgb(image).map_err(|e| BadInput(e.to_string()))?;
+        let depth = match depth {
+            Some(d) if !args.no_icp => {
+                Some(skyloc_core::raster::read_f32(d).map_err(|e| BadInput(e.to_string()))?)
+            }
+            _ => None,
+        };
+        let r = loc.localize(&FrameInput {
+            name: name.clone(),
+            image: img,
+            depth,
+            intrinsics: *k,
+            prior: *prior,
+        })?;
+        ms.push(r.ms_without_icp);
+        if let Some(s) = &r.icp {
+            icp_s.push(s.seconds);
+        }
+        if let Some(p) = &r.pose {
+            let q = p.rotation.to_array();
+            let t = p.translation;
+            lines.push_str(&format!(
+                "{name} {} {} {} {} {} {} {}\n",
+                q[0], q[1], q[2], q[3], t[0], t[1], t[2]
+            ));
+        }
+        report.push(json!({
+            "name": r.name,
+            "localised": r.pose.is_some(),
+            "reason": r.reason,
+            "confidence": r.confidence,
+            "enhanced": r.enhanced,
+            "tile": r.tile.as_ref().map(|t| t.0.clone()),
+            "tile_score": r.tile.as_ref().map(|t| t.1),
+            "icp": r.icp.as_ref().map(|s| json!({
+                "fitness": s.fitness, "rmse_m": s.rmse_m, "iterations": s.iterations,
+                "points": s.points, "correction_m": s.correction_m, "accepted": s.accepted, "seconds": s.seconds,
+            })),
+            "ms_without_icp": r.ms_without_icp,
+        }));
+        estimates.push(r.pose);
+        if (i + 1) % 25 == 0 || i + 1 == n {
+            eprintln!("localised {}/{n}", i + 1);
+        }
+    }
+    skyloc_core::fsutil::write_bytes_atomic(&args.out, lines.as_bytes())?;
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    let mut summary = json!({
+        "frames": n,
+        "localised": estimates.iter().filter(|e| e.is_some()).count(),
+        "mean_ms_without_icp": mean(&ms),
+        "mean_icp_s": mean(&icp_s),
+        "frames_detail": report,
+    });
+    if let Some(gt) = &input.gt {
+        let cond = args.variant.clone().unwrap_or_else(|| "day".into());
+        let row = evaluate(&method_name(&args), &cond, gt, &estimates)?;
+        println!("{}", markdown(std::slice::from_ref(&row)));
+        summary["evaluation"] = serde_json::to_value(&row)?;
+    }
+    let json_path = args.out.with_extension("json");
+    skyloc_core::fsutil::write_bytes_atomic(&json_path, &serde_json::to_vec_pretty(&summary)?)?;
+    let icp_note = if icp_s.is_empty() {
+        String::new()
+    } else {
+        format!(", ICP {:.3} s/frame", mean(&icp_s))
+    };
+    println!(
+        "wrote {} ({} of {n} frames localised; {:.1} ms/frame without ICP{icp_note}) and {}",
+        args.out.display(),
+        estimates.iter().filter(|e| e.is_some()).count(),
+        mean(&ms),
+        json_path.display()
+    );
+    Ok(())
+}
+
+fn method_name(a: &LocalizeArgs) -> String {
+    if a.from_prior {
+        return if a.no_icp { "prior" } else { "prior + ICP" }.into();
+    }
+    let mut parts = Vec::new();
+    if !a.no_enhance {
+        parts.push("enhance");
+    }
+    if !a.no_retrieval {
+        parts.push("retrieval");
+    }
+    if !a.no_regression {
+        parts.push(if a.no_snap || a.no_retrieval {
+            "regression"
+        } else {
+            "regression in tile"
+        });
+    }
+    if !a.no_icp {
+        parts.push("ICP");
+    }
+    parts.join(" + ")
+}

@@ -1,0 +1,795 @@
+//! The coarse-to-fine localisation of one frame:
+//!
+//! 1. **Enhance** (skyloc-enhance) when the frame is dark: the enhancer's
+//!    own luminance gate decides ([`EnhanceMode::Auto`]).
+//! 2. **Retrieve** (skyloc-features): the frame's EffiVGG descriptor
+//!    against the map's satellite tiles; the top `top_k` tiles.
+//! 3. **Regress** (this crate): the camera pose from the pose network. With
+//!    regression off, the pose is the retrieval-only baseline: the best
+//!    tile's centre at `retrieval_altitude_m` (default: the mean training
+//!    altitude of the pose model), looking straight down, heading north.
+//! 4. **Refine** (skyloc-icp): the frame's depth back-projected with the
+//!    regressed pose, registered point-to-plane to the map cloud,
+//!    coarse to fine over `icp.max_distances`; kept when the final fitness
+//!    reaches `icp.min_fitness`.
+//!
+//! Every step can be switched off. A frame that cannot be localised gets
+//! a reason and no pose, never a made-up one: a regressed position outside
+//! every tile (by more than `map_margin_m`), ICP asked for without depth,
+//! intrinsics or a map cloud.
+//!
+//! **Confidence** (in `[0, 1]`): the descriptor similarity of the best of
+//! the top-`k` tiles that contains the final position (0 when none does:
+//! retrieval and regression disagree), times the ICP fitness when ICP ran.
+//! A ranking score, not a probability.
+//!
+//! Frames: the map frame of the dataset (x east, y north, z up, metres);
+//! poses world-to-camera.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+use skyloc_core::camera::Intrinsics;
+use skyloc_core::pose::{Pose, Quat, Sim3};
+use skyloc_core::raster::Raster;
+use skyloc_enhance::Enhancer;
+use skyloc_enhance::frame::Frame;
+use skyloc_features::retrieve::{RgbImage, preprocess as retrieval_input, top_k};
+use skyloc_icp::{IcpParams, Method, Target, register};
+use skyloc_nn::infer::Model;
+use skyloc_nn::{Normalisation, Tensor};
+
+use crate::data::Rgb;
+use crate::regress::PoseRegressor;
+use crate::{Error, Result};
+
+/// The world-to-camera rotation of a nadir camera with image up = north:
+/// camera x = east, y = south, z = down (180 degrees about x).
+pub const NADIR_NORTH_UP: [f64; 4] = [0.0, 1.0, 0.0, 0.0];
+/// Frames darker than this mean luminance (in [0, 1]) are enhanced by the
+/// pipeline: rendered daylight frames are 0.3-0.45, night renderings
+/// 0.05-0.15 (the enhancer's own default gate, 0.35, is for stand-alone
+/// use on photos).
+pub const DEFAULT_LOW_LIGHT_LUMINANCE: f32 = 0.2;
+/// Satellite tile folder of a dataset.
+const SATELLITE_DIR: &str = "satellite";
+/// Tile index of a dataset.
+const TILES_JSON: &str = "tiles.json";
+
+/// When to enhance.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum EnhanceMode {
+    /// Never.
+    Off,
+    /// When the enhancer's luminance gate says the frame is dark.
+    Auto,
+}
+
+/// ICP refinement settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct IcpRefineParams {
+    /// Use every `stride`-th depth pixel in each direction.
+    pub stride: usize,
+    /// Correspondence distances of the coarse-to-fine passes, metres.
+    pub max_distances: Vec<f64>,
+    /// Iterations per pass.
+    pub iterations: usize,
+    /// Smallest final fitness (inlier fraction) to accept the refinement.
+    pub min_fitness: f64,
+    /// Largest camera-centre correction to accept, metres: ICP on smooth
+    /// terrain from a far-off start slides into a wrong minimum with a good
+    /// fitness, so a larger jump is rejected (a trust region).
+    pub max_correction_m: f64,
+}
+
+impl Default for IcpRefineParams {
+    fn default() -> Self {
+        Self {
+            stride: 8,
+            max_distances: vec![30.0, 10.0, 3.0],
+            iterations: 30,
+            min_fitness: 0.5,
+            max_correction_m: 40.0,
+        }
+    }
+}
+
+/// Pipeline settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct LocalizeParams {
+    /// Low-light enhancement.
+    pub enhance: EnhanceMode,
+    /// Retrieval (confidence; the pose itself when regression is off).
+    pub retrieval: bool,
+    /// Pose regression.
+    pub regression: bool,
+    /// Coarse to fine: with retrieval and regression both on, the
+    /// regressed position is moved into the nearest of the top-`k` tiles
+    /// (unchanged when it already lies in one): the regression refines
+    /// within the retrieved tile instead of overriding retrieval.
+    pub snap_to_tile: bool,
+    /// ICP refinement.
+    pub icp: bool,
+    /// Start from the frame's prior pose (e.g. a degraded GNSS/IMU fix)
+    /// instead of retrieval and regression: ICP alone refines it.
+    pub coarse_from_prior: bool,
+    /// Tiles kept by retrieval.
+    pub top_k: usize,
+    /// Altitude of the retrieval-only pose, metres (map frame z); `None`:
+    /// the pose model's mean training altitude.
+    pub retrieval_altitude_m: Option<f64>,
+    /// A position farther than this outside every tile is "not localised".
+    pub map_margin_m: f64,
+    /// ICP settings.
+    pub icp_params: IcpRefineParams,
+}
+
+impl Default for LocalizeParams {
+    fn default() -> Self {
+        Self {
+            enhance: EnhanceMode::Auto,
+            retrieval: true,
+            regression: true,
+            snap_to_tile: true,
+            icp: true,
+            coarse_from_prior: false,
+            top_k: 10,
+            retrieval_altitude_m: None,
+            map_margin_m: 100.0,
+            icp_params: IcpRefineParams::default(),
+        }
+    }
+}
+
+/// One satellite tile of the map.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Tile {
+    /// File name under `satellite/`.
+    pub name: String,
+    /// South-west corner (map frame).
+    pub min: [f64; 2],
+    /// North-east corner.
+    pub max: [f64; 2],
+}
+
+impl Tile {
+    /// Centre of the tile.
+    pub fn centre(&self) -> [f64; 2] {
+        [
+            (self.min[0] + self.max[0]) / 2.0,
+            (self.min[1] + self.max[1]) / 2.0,
+        ]
+    }
+
+    /// Distance from `p` to the tile (0 inside), and the nearest point.
+    pub fn nearest(&self, p: [f64; 2]) -> (f64, [f64; 2]) {
+        let q = [
+            p[0].clamp(self.min[0], self.max[0]),
+            p[1].clamp(self.min[1], self.max[1]),
+        ];
+        (((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt(), q)
+    }
+
+    fn contains(&self, p: [f64; 2], margin: f64) -> bool {
+        p[0] >= self.min[0] - margin
+            && p[0] <= self.max[0] + margin
+            && p[1] >= self.min[1] - margin
+            && p[1] <= self.max[1] + margin
+    }
+}
+
+/// The map: tiles with descriptors, and optionally the map cloud.
+#[derive(Debug)]
+pub struct MapIndex {
+    /// The tiles, in `tiles.json` order.
+    pub tiles: Vec<Tile>,
+    /// Tile descriptors `[tiles, dim]` (L2-normalised).
+    pub descriptors: Tensor,
+    /// The map cloud prepared for point-to-plane ICP.
+    pub cloud: Option<Target>,
+}
+
+/// Reads the tiles of a skyloc-dataset folder (`tiles.json`: `name`,
+/// `bounds` in the map frame).
+pub fn read_tiles(dataset: &Path) -> Result<Vec<Tile>> {
+    let path = dataset.join(TILES_JSON);
+    let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| Error::input(&path, e.to_string()))?;
+    let list = v["tiles"]
+        .as_array()
+        .ok_or_else(|| Error::input(&path, "no 'tiles' list"))?;
+    let mut tiles = Vec::with_capacity(list.len());
+    for (i, t) in list.iter().enumerate() {
+        let bad = || Error::input(&path, format!("tile {i}: needs 'name' and 'bounds'"));
+        let name = t["name"].as_str().ok_or_else(bad)?.to_owned();
+        let b = &t["bounds"];
+        let f = |a: usize, c: usize| b[a][c].as_f64().ok_or_else(bad);
+        tiles.push(Tile {
+            name,
+            min: [f(0, 0)?, f(0, 1)?],
+            max: [f(1, 0)?, f(1, 1)?],
+        });
+    }
+    if tiles.is_empty() {
+        return Err(Error::input(&path, "the map has no tiles"));
+    }
+    Ok(tiles)
+}
+
+/// Descriptor of one RGB image with a retrieval model.
+fn describe(features: &Model, size: usize, norm: &Normalisation, img: &Rgb) -> Result<Tensor> {
+    let x = retrieval_input(
+        &RgbImage {
+            width: img.width,
+            height: img.height,
+            data: &img.data,
+        },
+        size,
+        norm,
+    )?;
+    let mut out = features.run(&[x])?;
+    if out.is_empty() {
+        return Err(Error::param("features", "the model returned nothing"));
+    }
+    Ok(out.swap_remove(0))
+}
+
+fn input_norm(m: &Model) -> Result<Normalisation> {
+    m.contract()
+        .inputs
+        .first()
+        .and_then(|i| i.normalisation.clone())
+        .ok_or_else(|| Error::param("features", "the model's input has no normalisation"))
+}
+
+impl MapIndex {
+    /// Embeds the tiles of `dataset` with `features` (input side `size`)
+    /// and prepares `cloud` (map frame points) for ICP.
+    pub fn build(
+        dataset: &Path,
+        features: &Model,
+        size: usize,
+        cloud: Option<&[[f64; 3]]>,
+    ) -> Result<Self> {
+        let tiles = read_tiles(dataset)?;
+        let norm = input_norm(features)?;
+        let paths: Vec<PathBuf> = tiles
+            .iter()
+            .map(|t| dataset.join(SATELLITE_DIR).join(&t.name))
+            .collect();
+        let stack = skyloc_features::data::load_stack(&paths, size, &norm)?;
+        let (d, dim) = skyloc_features::train::embed_stack(features, &stack)?;
+        let descriptors = Tensor::new(vec![tiles.len(), dim], d)?;
+        let cloud = match cloud {
+            Some(p) => Some(Target::new(
+                p,
+                &IcpParams::new(Method::PointToPlane).target_options(),
+            )?),
+            None => None,
+        };
+        Ok(Self {
+            tiles,
+            descriptors,
+            cloud,
+        })
+    }
+
+    /// Whether `p` lies within `margin` of some tile.
+    pub fn covers(&self, p: [f64; 2], margin: f64) -> bool {
+        self.tiles.iter().any(|t| t.contains(p, margin))
+    }
+}
+
+/// A map cloud from DSM GeoTIFFs: one point per `step`-th cell in each
+/// direction, at the cell centre (no-data and non-finite cells skipped).
+pub fn dsm_cloud(dsm_files: &[PathBuf], step: usize) -> Result<Vec<[f64; 3]>> {
+    if step == 0 {
+        return Err(Error::param("step", "must be >= 1"));
+    }
+    let mut pts = Vec::new();
+    for f in dsm_files {
+        let r: Raster<f32> = skyloc_core::raster::read_f32(f)?;
+        let geo = r
+            .geo
+            .ok_or_else(|| Error::input(f, "the DSM is not georeferenced"))?;
+        for row in (0..r.height).step_by(step) {
+            for col in (0..r.width).step_by(step) {
+                let z = r.data[(row * r.width + col) * r.bands];
+                if !z.is_finite() || r.nodata.is_some_and(|n| f64::from(z) == n) {
+                    continue;
+                }
+                let [x, y] = geo.pixel_to_map(col as f64 + 0.5, row as f64 + 0.5);
+                pts.push([x, y, f64::from(z)]);
+            }
+        }
+    }
+    if pts.is_empty() {
+        return Err(Error::param("dsm", "no valid DSM cell"));
+    }
+    Ok(pts)
+}
+
+/// One frame to localise.
+#[derive(Debug, Clone)]
+pub struct FrameInput {
+    /// Frame name (the pose file's key).
+    pub name: String,
+    /// The image.
+    pub image: Rgb,
+    /// Depth (z along the optical axis, metres), for ICP.
+    pub depth: Option<Raster<f32>>,
+    /// Intrinsics of the image (for back-projecting the depth).
+    pub intrinsics: Option<Intrinsics>,
+    /// A prior pose (used with [`LocalizeParams::coarse_from_prior`]).
+    pub prior: Option<Pose>,
+}
+
+/// What ICP did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct IcpSummary {
+    /// Final fitness.
+    pub fitness: f64,
+    /// Final inlier RMSE, metres.
+    pub rmse_m: f64,
+    /// Iterations over all passes.
+    pub iterations: usize,
+    /// Source points.
+    pub points: usize,
+    /// How far ICP moved the camera centre, metres.
+    pub correction_m: f64,
+    /// Accepted (fitness high enough, correction small enough).
+    pub accepted: bool,
+    /// Seconds.
+    pub seconds: f64,
+}
+
+/// The outcome for one frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameResult {
+    /// Frame name.
+    pub name: String,
+    /// The final pose, `None` when not localised.
+    pub pose: Option<Pose>,
+    /// Why not localised.
+    pub reason: Option<String>,
+    /// Confidence in `[0, 1]` (see the module docs).
+    pub confidence: f64,
+    /// The enhancer ran on the frame.
+    pub enhanced: bool,
+    /// Best tile and its similarity.
+    pub tile: Option<(String, f32)>,
+    /// The pose before ICP.
+    pub coarse: Option<Pose>,
+    /// ICP, when it ran.
+    pub icp: Option<IcpSummary>,
+    /// Milliseconds of enhance + retrieve + regress (ICP excluded).
+    pub ms_without_icp: f64,
+}
+
+/// The pipeline with its models and map.
+#[derive(Debug)]
+pub struct Localizer<'a> {
+    /// Settings.
+    pub params: LocalizeParams,
+    /// The pose model (required when regression is on).
+    pub regressor: Option<&'a PoseRegressor>,
+    /// The retrieval model and its input side.
+    pub features: Option<(&'a Model, usize)>,
+    /// The enhancer.
+    pub enhancer: Option<&'a Enhancer>,
+    /// The map.
+    pub map: &'a MapIndex,
+}
+
+impl Localizer<'_> {
+    /// Localises one frame.
+    pub fn localize(&self, frame: &FrameInput) -> Result<FrameResult> {
+        let t0 = Instant::now();
+        let mut res = FrameResult {
+            name: frame.name.clone(),
+            pose: None,
+            reason: None,
+            confidence: 0.0,
+            enhanced: false,
+            tile: None,
+            coarse: None,
+            icp: None,
+            ms_without_icp: 0.0,
+        };
+        let mut img = frame.image.clone();
+        if let (EnhanceMode::Auto, Some(e)) = (self.params.enhance, self.enhancer) {
+            let f = Frame::from_u8(img.width, img.height, 3, &img.data)?;
+            let (out, rep) = e.enhance(&f)?;
+            if !rep.gated {
+                res.enhanced = true;
+                img.data = out.to_u8();
+            }
+        }
+        let mut hits = Vec::new();
+        if self.params.retrieval {
+            let (m, size) = self
+                .features
+                .ok_or_else(|| Error::param("retrieval", "no retrieval model"))?;
+            let d = describe(m, size, &input_norm(m)?, &img)?;
+            hits = top_k(&d, &self.map.descriptors, self.params.top_k)?
+                .into_iter()
+                .next()
+                .unwrap_or_default();
+            res.tile = hits
+                .first()
+                .map(|h| (self.map.tiles[h.index].name.clone(), h.score));
+        }
+        let coarse = if self.params.coarse_from_prior {
+            if frame.prior.is_none() {
+                res.reason = Some("a prior pose was asked for, but the frame has none".into());
+                return Ok(res);
+            }
+            frame.prior
+        } else if self.params.regression {
+            let reg = self
+                .regressor
+                .ok_or_else(|| Error::param("regression", "no pose model"))?;
+            let x = reg.input(&img)?;
+            let p = reg.run(&[x])?.into_iter().next();
+            match p {
+                Some(p) if self.params.snap_to_tile && !hits.is_empty() => {
+                    let c = p.camera_center();
+                    let best = hits
+                        .iter()
+                        .map(|h| self.map.tiles[h.index].nearest([c[0], c[1]]))
+                        .min_by(|a, b| a.0.total_cmp(&b.0));
+                    Some(match best {
+                        Some((_, q)) => {
+                            Pose::from_rotation_and_center(p.rotation, [q[0], q[1], c[2]])
+                        }
+                        None => p,
+                    })
+                }
+                other => other,
+            }
+        } else if let Some(h) = hits.first() {
+            let c = self.map.tiles[h.index].centre();
+            let z = match (self.params.retrieval_altitude_m, self.regressor) {
+                (Some(z), _) => z,
+                (None, Some(r)) => r.normalisation().mean[2],
+                (None, None) => {
+                    return Err(Error::param(
+                        "retrieval_altitude_m",
+                        "needed for the retrieval-only pose without a pose model",
+                    ));
+                }
+            };
+            let [w, x, y, zq] = NADIR_NORTH_UP;
+            Some(Pose::from_rotation_and_center(
+                Quat::new(w, x, y, zq)?,
+                [c[0], c[1], z],
+            ))
+        } else {
+            None
+        };
+        res.ms_without_icp = t0.elapsed().as_secs_f64() * 1e3;
+        let Some(coarse) = coarse else {
+            res.reason = Some("neither retrieval nor regression is on".into());
+            return Ok(res);
+        };
+        let c = coarse.camera_center();
+        if !self.map.covers([c[0], c[1]], self.params.map_margin_m) {
+            res.reason = Some(format!(
+                "outside every tile: estimated position ({:.0}, {:.0}) is more than {} m from the map",
+                c[0], c[1], self.params.map_margin_m
+            ));
+            return Ok(res);
+        }
+        res.coarse = Some(coarse);
+        let mut pose = coarse;
+        let mut icp_fitness = 1.0;
+        if self.params.icp {
+            let (Some(depth), Some(k)) = (&frame.depth, &frame.intrinsics) else {
+                res.reason = Some("ICP asked for, but the frame has no depth or intrinsics".into());
+                return Ok(res);
+            };
+            let Some(target) = &self.map.cloud else {
+                res.reason = Some("ICP asked for, but the map has no cloud".into());
+                return Ok(res);
+            };
+            let s = refine(&pose, depth, k, target, &self.params.icp_params)?;
+            if let Some((refined, summary)) = s {
+                if summary.accepted {
+                    pose = refined;
+                    icp_fitness = summary.fitness;
+                }
+                res.icp = Some(summary);
+            }
+        }
+        let p = pose.camera_center();
+        res.confidence = hits
+            .iter()
+            .find(|h| self.map.tiles[h.index].contains([p[0], p[1]], 0.0))
+            .map_or(0.0, |h| f64::from(h.score).clamp(0.0, 1.0))
+            * icp_fitness;
+        if !self.params.retrieval {
+            res.confidence = icp_fitness;
+        }
+        res.pose = Some(pose);
+        Ok(res)
+    }
+}
+
+/// Back-projects `depth` (every `stride`-th pixel) to the world with
+/// `pose`.
+pub fn depth_points(
+    pose: &Pose,
+    depth: &Raster<f32>,
+    k: &Intrinsics,
+    stride: usize,
+) -> Vec<[f64; 3]> {
+    let inv = pose.inverse();
+    let sx = f64::from(k.width) / depth.width as f64;
+    let sy = f64::from(k.height) / depth.height as f64;
+    let mut pts = Vec::new();
+    for row in (0..depth.height).step_by(stride.max(1)) {
+        for col in (0..depth.width).step_by(stride.max(1)) {
+            let z = f64::from(depth.data[(row * depth.width + col) * depth.bands]);
+            if !(z.is_finite() && z > 0.0) {
+                continue;
+            }
+            let ray = k.unproject([(col as f64 + 0.5) * sx, (row as f64 + 0.5) * sy]);
+            let s = z / ray[2];
+            pts.push(inv.transform_point([ray[0] * s, ray[1] * s, ray[2] * s]));
+        }
+    }
+    pts
+}
+
+/// Point-to-plane ICP of the frame's depth points against the map cloud,
+/// coarse to fine. `None` when the frame has too few depth points.
+pub fn refine(
+    pose: &Pose,
+    depth: &Raster<f32>,
+    k: &Intrinsics,
+    target: &Target,
+    p: &IcpRefineParams,
+) -> Result<Option<(Pose, IcpSummary)>> {
+    let t0 = Instant::now();
+    let src = depth_points(pose, depth, k, p.stride);
+    if src.len() < 3 {
+        return Ok(None);
+    }
+    let mut current: Option<Sim3> = None;
+    let mut iterations = 0;
+    let mut last = None;
+    for &d in &p.max_distances {
+        let mut ip = IcpParams::new(Method::PointToPlane);
+        ip.max_correspondence_distance = d;
+        ip.max_iterations = p.iterations;
+        let r = register(&src, target, &ip, current.as_ref())?;
+        iterations += r.iterations;
+        current = Some(r.transform);
+        last = Some(r);
+    }
+    let (Some(t), Some(r)) = (current, last) else {
+        return Ok(None);
+    };
+    let refined = t.transform_pose(pose);
+    let correction = skyloc_metrics::pose::position_error(pose, &refined);
+    let summary = IcpSummary {
+        fitness: r.fitness,
+        rmse_m: r.inlier_rmse,
+        iterations,
+        points: src.len(),
+        correction_m: correction,
+        accepted: r.fitness >= p.min_fitness && correction <= p.max_correction_m,
+        seconds: t0.elapsed().as_secs_f64(),
+    };
+    Ok(Some((refined, summary)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A wavy terrain as a grid of points.
+    fn terrain(step: f64) -> Vec<[f64; 3]> {
+        let mut v = Vec::new();
+        let n = (400.0 / step) as i32;
+        for i in -n..=n {
+            for j in -n..=n {
+                let (x, y) = (f64::from(i) * step, f64::from(j) * step);
+                v.push([x, y, 8.0 * (x / 40.0).sin() * (y / 55.0).cos() + 0.02 * x]);
+            }
+        }
+        v
+    }
+
+    /// The depth image of the terrain seen from `pose` (ray marching).
+    fn render_depth(pose: &Pose, k: &Intrinsics) -> Raster<f32> {
+        let h = |x: f64, y: f64| 8.0 * (x / 40.0).sin() * (y / 55.0).cos() + 0.02 * x;
+        let inv = pose.inverse();
+        let c = pose.camera_center();
+        let (w, hh) = (k.width as usize, k.height as usize);
+        let mut data = vec![f32::NAN; w * hh];
+        for row in 0..hh {
+            for col in 0..w {
+                let ray = k.unproject([col as f64 + 0.5, row as f64 + 0.5]);
+                let dw = inv.transform_vector(ray);
+                let mut s = 0.0;
+                while s < 1000.0 {
+                    let p = [c[0] + dw[0] * s, c[1] + dw[1] * s, c[2] + dw[2] * s];
+                    if p[2] <= h(p[0], p[1]) {
+                        data[row * w + col] = (s * ray[2]) as f32;
+                        break;
+                    }
+                    s += 0.25;
+                }
+            }
+        }
+        Raster::new(w, hh, 1, data).unwrap()
+    }
+
+    #[test]
+    fn icp_refinement_pulls_a_perturbed_pose_back() {
+        let k = Intrinsics::from_fov(64, 48, 60.0).unwrap();
+        let [w, x, y, z] = NADIR_NORTH_UP;
+        let nadir = Quat::new(w, x, y, z).unwrap();
+        let tilt = Quat::from_axis_angle([0.05, -0.03, 0.4]).unwrap();
+        let truth = Pose::from_rotation_and_center(tilt.multiply(&nadir), [10.0, -20.0, 120.0]);
+        let depth = render_depth(&truth, &k);
+        let off = Pose::from_rotation_and_center(
+            Quat::from_axis_angle([0.02, 0.0, 0.03])
+                .unwrap()
+                .multiply(&truth.rotation),
+            [14.0, -17.0, 126.0],
+        );
+        let target = Target::new(
+            &terrain(2.0),
+            &IcpParams::new(Method::PointToPlane).target_options(),
+        )
+        .unwrap();
+        let p = IcpRefineParams {
+            stride: 2,
+            ..IcpRefineParams::default()
+        };
+        let (refined, s) = refine(&off, &depth, &k, &target, &p).unwrap().unwrap();
+        let e = |a: &Pose| skyloc_metrics::pose::position_error(&truth, a);
+        assert!(s.accepted, "{s:?}");
+        assert!(
+            e(&refined) < 0.5 * e(&off),
+            "{} -> {}",
+            e(&off),
+            e(&refined)
+        );
+        assert!(
+            skyloc_metrics::pose::rotation_error_deg(&truth, &refined)
+                < skyloc_metrics::pose::rotation_error_deg(&truth, &off)
+        );
+    }
+
+    #[test]
+    fn depth_points_land_on_the_surface() {
+        let k = Intrinsics::from_fov(32, 24, 60.0).unwrap();
+        let [w, x, y, z] = NADIR_NORTH_UP;
+        let pose =
+            Pose::from_rotation_and_center(Quat::new(w, x, y, z).unwrap(), [0.0, 0.0, 100.0]);
+        // Flat ground at z = 0: depth 100 everywhere for a nadir camera.
+        let depth = Raster::new(32, 24, 1, vec![100.0f32; 32 * 24]).unwrap();
+        let pts = depth_points(&pose, &depth, &k, 4);
+        assert_eq!(pts.len(), 8 * 6);
+        assert!(pts.iter().all(|p| p[2].abs() < 1e-9));
+        // Image column increases to the east, rows to the south.
+        assert!(pts[1][0] > pts[0][0] && pts[8][1] < pts[0][1]);
+    }
+
+    #[test]
+    fn frames_that_cannot_be_localised_get_a_reason_and_no_pose() {
+        let opts = skyloc_nn::infer::InferOptions::default();
+        let reg = crate::builtin::regressor(&opts).unwrap();
+        let features = skyloc_features::builtin::model(&opts).unwrap();
+        let size = skyloc_features::builtin::input_size().unwrap();
+        let far = Tile {
+            name: "far.png".into(),
+            min: [1.0e6, 1.0e6],
+            max: [1.0e6 + 100.0, 1.0e6 + 100.0],
+        };
+        let dim = 256;
+        let mut d = vec![0.0f32; dim];
+        d[0] = 1.0;
+        let map = MapIndex {
+            tiles: vec![far.clone()],
+            descriptors: Tensor::new(vec![1, dim], d).unwrap(),
+            cloud: None,
+        };
+        let frame = FrameInput {
+            name: "f".into(),
+            image: Rgb {
+                width: 128,
+                height: 96,
+                data: (0..128 * 96 * 3).map(|i| (i * 13 % 255) as u8).collect(),
+            },
+            depth: None,
+            intrinsics: None,
+            prior: None,
+        };
+        let run = |params: LocalizeParams| {
+            Localizer {
+                params,
+                regressor: Some(&reg),
+                features: Some((&features, size)),
+                enhancer: None,
+                map: &map,
+            }
+            .localize(&frame)
+            .unwrap()
+        };
+        // Regression alone lands far from the only tile.
+        let r = run(LocalizeParams {
+            retrieval: false,
+            icp: false,
+            ..LocalizeParams::default()
+        });
+        assert!(r.pose.is_none());
+        assert!(
+            r.reason
+                .as_deref()
+                .unwrap_or("")
+                .contains("outside every tile"),
+            "{r:?}"
+        );
+        // Snapped into the retrieved tile it is on the map; ICP then needs depth.
+        let r = run(LocalizeParams::default());
+        assert!(r.pose.is_none());
+        assert!(
+            r.reason.as_deref().unwrap_or("").contains("no depth"),
+            "{r:?}"
+        );
+        let c = r.coarse.unwrap().camera_center();
+        assert!(far.nearest([c[0], c[1]]).0 < 1e-9);
+        // The retrieval-only pose sits at the tile centre, looking down.
+        let r = run(LocalizeParams {
+            regression: false,
+            icp: false,
+            retrieval_altitude_m: Some(250.0),
+            ..LocalizeParams::default()
+        });
+        let p = r.pose.unwrap();
+        let c = p.camera_center();
+        assert!((c[0] - far.centre()[0]).abs() < 1e-6 && (c[2] - 250.0).abs() < 1e-6);
+        assert!((p.viewing_direction()[2] + 1.0).abs() < 1e-9);
+        assert!(r.confidence > 0.0);
+        // A depth frame against a map without a cloud.
+        let mut with_depth = frame.clone();
+        with_depth.depth = Some(Raster::new(4, 3, 1, vec![100.0f32; 12]).unwrap());
+        with_depth.intrinsics = Some(Intrinsics::from_fov(128, 96, 60.0).unwrap());
+        let r = Localizer {
+            params: LocalizeParams::default(),
+            regressor: Some(&reg),
+            features: Some((&features, size)),
+            enhancer: None,
+            map: &map,
+        }
+        .localize(&with_depth)
+        .unwrap();
+        assert!(
+            r.reason.as_deref().unwrap_or("").contains("no cloud"),
+            "{r:?}"
+        );
+    }
+
+    #[test]
+    fn tiles_read_and_bad_maps_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(
+            dir.path().join(TILES_JSON),
+            r#"{"tiles": [{"name": "a.png", "bounds": [[0, 0], [10, 20]]}]}"#,
+        )
+        .unwrap();
+        let t = read_tiles(dir.path()).unwrap();
+        assert_eq!(t[0].centre(), [5.0, 10.0]);
+        std::fs::write(dir.path().join(TILES_JSON), r#"{"tiles": [{"name": 3}]}"#).unwrap();
+        let e = read_tiles(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("tiles.json") && e.contains("tile 0"), "{e}");
+    }
+}
