@@ -178,7 +178,13 @@ fn demo(out: &Path) -> anyhow::Result<()> {
     // The whole localisation pipeline with the shipped models (enhance,
     // retrieve, regress, ICP against the DSM), day and night, evaluated
     // against the flight's ground truth.
-    for (variant, name) in [(None, "poses-day.txt"), (Some("night"), "poses-night.txt")] {
+    // The last run starts from the flight's noisy GNSS/IMU priors and
+    // refines them with ICP alone.
+    for (variant, name) in [
+        (None, "poses-day.txt"),
+        (Some("night"), "poses-night.txt"),
+        (Some("prior"), "poses-prior-icp.txt"),
+    ] {
         let poses = out.join(name);
         let poses_s = poses.to_string_lossy();
         let mut args = vec![
@@ -191,8 +197,10 @@ fn demo(out: &Path) -> anyhow::Result<()> {
             "-o",
             &poses_s,
         ];
-        if let Some(v) = variant {
-            args.extend(["--variant", v]);
+        match variant {
+            Some("prior") => args.push("--from-prior"),
+            Some(v) => args.extend(["--variant", v]),
+            None => {}
         }
         skyloc(&bin, &args)?;
     }

@@ -342,21 +342,16 @@ pub fn build_head(
 }
 
 /// The deployed pose model: `backbone` (a deploy EffiVGG graph) pruned to
-/// its stage outputs, followed by `head`.
-pub fn compose(backbone: &Graph, backbone_params: &EffiVggParams, head: &Graph) -> Result<Graph> {
-    let trunk = backbone_taps_for(backbone, backbone_params, head)?;
+/// the values `head` reads, followed by `head`.
+pub fn compose(backbone: &Graph, head: &Graph) -> Result<Graph> {
+    let trunk = backbone_taps_for(backbone, head)?;
     Ok(trunk.chain(head, "skyloc-pose", head.contract.clone())?)
 }
 
 /// The backbone pruned to the values `head` reads (the stage outputs in
 /// [`FUSED_STAGES`] order, then the descriptor when the head uses it), in
 /// the head's input order: for precomputing features during training.
-pub fn backbone_taps_for(
-    backbone: &Graph,
-    backbone_params: &EffiVggParams,
-    head: &Graph,
-) -> Result<Graph> {
-    let _ = stage_output_names(backbone_params);
+pub fn backbone_taps_for(backbone: &Graph, head: &Graph) -> Result<Graph> {
     let taps: Vec<&str> = head.inputs.iter().map(|(n, _)| n.as_str()).collect();
     Ok(backbone.pruned(&taps)?)
 }
@@ -420,7 +415,7 @@ mod tests {
         };
         let backbone = skyloc_features::model::build_deploy_skeleton(&bp).unwrap();
         let head = build_head(&hp, &bp, &norm(), 3).unwrap();
-        let full = compose(&backbone, &bp, &head).unwrap();
+        let full = compose(&backbone, &head).unwrap();
         assert_eq!(full.outputs, vec![POSITION_NAME, QUATERNION_NAME]);
         // The descriptor feeds the heads.
         assert!(
@@ -441,7 +436,7 @@ mod tests {
             let n: f32 = q.iter().map(|v| v * v).sum();
             assert!((n - 1.0).abs() < 1e-5, "{n}");
         }
-        let taps = backbone_taps_for(&backbone, &bp, &head).unwrap();
+        let taps = backbone_taps_for(&backbone, &head).unwrap();
         let f = skyloc_nn::reference::run(&taps, &[x]).unwrap();
         let two = skyloc_nn::reference::run(&head, &f).unwrap();
         assert!(two[0].max_abs_diff(&out[0]).unwrap() < 1e-5);

@@ -441,7 +441,7 @@ fn run(
         .normalisation
         .clone()
         .ok_or_else(|| Error::param("head", "the contract has no normalisation"))?;
-    let taps_graph = backbone_taps_for(&backbone, &bparams, &head_graph)?;
+    let taps_graph = backbone_taps_for(&backbone, &head_graph)?;
     let taps = Model::from_bytes(
         &skyloc_nn::onnx::to_onnx_bytes(&taps_graph)?,
         "effivgg-taps",
@@ -575,7 +575,7 @@ fn run(
         &mut progress_plain,
     )?;
     let head_trained = model.to_graph()?;
-    let deploy = compose(&backbone, &bparams, &head_trained)?;
+    let deploy = compose(&backbone, &head_trained)?;
     let onnx = run_dir.join(POSE_ONNX);
     skyloc_nn::onnx::write_onnx(&deploy, &onnx)?;
     let pj = serde_json::to_vec_pretty(params).map_err(Error::train)?;
