@@ -56,6 +56,9 @@ pub struct TrainPoseArgs {
     /// No night renderings among the training views.
     #[arg(long)]
     pub no_night: bool,
+    /// Average the head's feature maps over the grid (no flattened layout).
+    #[arg(long)]
+    pub global_pool: bool,
     /// No 180-degree pose augmentation.
     #[arg(long)]
     pub no_half_turn: bool,
@@ -229,6 +232,7 @@ pub fn run(cmd: TrainCommand) -> anyhow::Result<()> {
             p.head.attention = !a.no_attention;
             p.variants = !a.no_night;
             p.half_turn = !a.no_half_turn;
+            p.head.global_pool = a.global_pool;
             if let Some(h) = a.hidden {
                 p.head.hidden = h;
             }

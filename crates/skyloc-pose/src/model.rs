@@ -86,6 +86,10 @@ pub struct PoseHeadParams {
     /// Feed the backbone's global descriptor to both heads' fully
     /// connected layers (a skip connection from the retrieval head).
     pub descriptor_skip: bool,
+    /// Average the heads' feature maps over the grid before the fully
+    /// connected layers (fewer parameters, no spatial layout) instead of
+    /// flattening the grid.
+    pub global_pool: bool,
 }
 
 impl Default for PoseHeadParams {
@@ -98,6 +102,7 @@ impl Default for PoseHeadParams {
             hidden: 512,
             attention: true,
             descriptor_skip: true,
+            global_pool: false,
         }
     }
 }
@@ -254,8 +259,13 @@ fn head(
     let n = b.batch_norm(&format!("{prefix}.bn"), &c);
     let s = b.add(&format!("{prefix}.skip"), x, &n);
     let r = b.relu(&format!("{prefix}.relu"), &s);
-    let (gw, gh) = params.grid();
-    let f = b.flatten(&format!("{prefix}.flatten"), &r, x.channels * gw * gh);
+    let f = if params.global_pool {
+        let g = b.global_avg_pool(&format!("{prefix}.pool"), &r);
+        b.flatten(&format!("{prefix}.flatten"), &g, x.channels)
+    } else {
+        let (gw, gh) = params.grid();
+        b.flatten(&format!("{prefix}.flatten"), &r, x.channels * gw * gh)
+    };
     let f = match descriptor {
         Some(d) => b.concat(&format!("{prefix}.with_descriptor"), &[&f, d]),
         None => f,
@@ -412,6 +422,7 @@ mod tests {
             hidden: 6,
             attention: true,
             descriptor_skip: true,
+            global_pool: false,
         };
         let backbone = skyloc_features::model::build_deploy_skeleton(&bp).unwrap();
         let head = build_head(&hp, &bp, &norm(), 3).unwrap();
@@ -466,6 +477,13 @@ mod tests {
         };
         let g = build_head(&hp, &bp, &norm(), 0).unwrap();
         assert!(g.nodes.iter().all(|n| !n.name.starts_with("pose.se_")));
+        // The pooled head drops the grid layout: fewer parameters.
+        let pooled = PoseHeadParams {
+            global_pool: true,
+            ..hp.clone()
+        };
+        let gp = build_head(&pooled, &bp, &norm(), 0).unwrap();
+        assert!(gp.param_count() < g.param_count());
         let bad = PoseHeadParams { width: 60, ..hp };
         assert!(build_head(&bad, &bp, &norm(), 0).is_err());
     }
