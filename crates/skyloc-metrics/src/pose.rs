@@ -175,6 +175,31 @@ pub fn position_error(gt: &Pose, est: &Pose) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }
 
+/// Errors of `est` against `gt`, index by index (`name` = the index): a
+/// `None` estimate is a failure (infinite position error,
+/// [`MISSING_ROTATION_DEG`], not localised), as in [`pose_errors`].
+/// Extra entries of the longer slice are ignored.
+pub fn pose_errors_indexed(gt: &[Pose], est: &[Option<Pose>]) -> Vec<PoseError> {
+    gt.iter()
+        .zip(est)
+        .enumerate()
+        .map(|(i, (g, e))| match e {
+            Some(e) => PoseError {
+                name: i.to_string(),
+                position_m: position_error(g, e),
+                rotation_deg: rotation_error_deg(g, e),
+                localized: true,
+            },
+            None => PoseError {
+                name: i.to_string(),
+                position_m: f64::INFINITY,
+                rotation_deg: MISSING_ROTATION_DEG,
+                localized: false,
+            },
+        })
+        .collect()
+}
+
 /// Errors of every ground-truth query (in ground-truth order). An estimate
 /// whose name is not in the ground truth is an error naming its file and line.
 pub fn pose_errors(gt: &PoseSet, est: &PoseSet) -> Result<Vec<PoseError>> {

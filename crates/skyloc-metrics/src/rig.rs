@@ -22,9 +22,7 @@
 use serde::Serialize;
 use skyloc_core::pose::{Pose, Quat};
 
-use crate::pose::{
-    Comparison, PoseError, Threshold, evaluate_poses, position_error, rotation_error_deg,
-};
+use crate::pose::{Comparison, Threshold, evaluate_poses};
 use crate::{Error, Result};
 
 /// Vehicle pose of one frame from the two cameras' estimates.
@@ -198,25 +196,7 @@ pub fn simulate(
         .collect();
     let seq = fill_sequence(&fused);
     let row = |name: &str, est: &[Option<Pose>]| -> Result<RigSimRow> {
-        let errs: Vec<PoseError> = gt_l
-            .iter()
-            .zip(est)
-            .enumerate()
-            .map(|(i, (g, e))| match e {
-                Some(e) => PoseError {
-                    name: i.to_string(),
-                    position_m: position_error(g, e),
-                    rotation_deg: rotation_error_deg(g, e),
-                    localized: true,
-                },
-                None => PoseError {
-                    name: i.to_string(),
-                    position_m: f64::INFINITY,
-                    rotation_deg: 180.0,
-                    localized: false,
-                },
-            })
-            .collect();
+        let errs = crate::pose::pose_errors_indexed(&gt_l, est);
         let m = evaluate_poses(&errs, thresholds, Comparison::Strict)?;
         Ok(RigSimRow {
             route,
@@ -252,7 +232,7 @@ pub fn rig_sim_markdown(rows: &[RigSimRow], thresholds: &[Threshold]) -> String 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::pose::preset;
+    use crate::pose::{position_error, preset, rotation_error_deg};
 
     #[test]
     fn fusion_rules() {

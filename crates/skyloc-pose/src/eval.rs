@@ -4,10 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 use skyloc_core::pose::Pose;
-use skyloc_metrics::pose::{
-    Comparison, MISSING_ROTATION_DEG, PoseError, Threshold, evaluate_poses, position_error,
-    rotation_error_deg,
-};
+use skyloc_metrics::pose::{Comparison, Threshold, evaluate_poses, pose_errors_indexed};
 use skyloc_metrics::stats::error_stats;
 
 use crate::Result;
@@ -56,25 +53,7 @@ pub fn evaluate(
             format!("{} estimates for {} poses", estimates.len(), gt.len()),
         ));
     }
-    let errors: Vec<PoseError> = gt
-        .iter()
-        .zip(estimates)
-        .enumerate()
-        .map(|(i, (g, e))| match e {
-            Some(e) => PoseError {
-                name: i.to_string(),
-                position_m: position_error(g, e),
-                rotation_deg: rotation_error_deg(g, e),
-                localized: true,
-            },
-            None => PoseError {
-                name: i.to_string(),
-                position_m: f64::INFINITY,
-                rotation_deg: MISSING_ROTATION_DEG,
-                localized: false,
-            },
-        })
-        .collect();
+    let errors = pose_errors_indexed(gt, estimates);
     let thresholds: Vec<Threshold> = UAV_THRESHOLDS
         .iter()
         .map(|&(meters, degrees)| Threshold { meters, degrees })
