@@ -267,28 +267,25 @@ impl Photometric {
 
 /// Separable box blur of an interleaved RGB float image (edges clamped).
 fn box_blur(v: &[f32], w: usize, h: usize, r: usize) -> Vec<f32> {
+    let rows = blur_pass(v, w, h, r, true);
+    blur_pass(&rows, w, h, r, false)
+}
+
+/// One box-blur pass along x (`horizontal`) or y, edges clamped.
+fn blur_pass(v: &[f32], w: usize, h: usize, r: usize, horizontal: bool) -> Vec<f32> {
     let k = (2 * r + 1) as f32;
-    let mut tmp = vec![0.0f32; v.len()];
-    for y in 0..h {
-        for x in 0..w {
-            for c in 0..RGB {
-                let mut s = 0.0;
-                for d in 0..=2 * r {
-                    let xx = (x + d).saturating_sub(r).min(w - 1);
-                    s += v[(y * w + xx) * RGB + c];
-                }
-                tmp[(y * w + x) * RGB + c] = s / k;
-            }
-        }
-    }
     let mut out = vec![0.0f32; v.len()];
     for y in 0..h {
         for x in 0..w {
             for c in 0..RGB {
                 let mut s = 0.0;
                 for d in 0..=2 * r {
-                    let yy = (y + d).saturating_sub(r).min(h - 1);
-                    s += tmp[(yy * w + x) * RGB + c];
+                    let (xx, yy) = if horizontal {
+                        ((x + d).saturating_sub(r).min(w - 1), y)
+                    } else {
+                        (x, (y + d).saturating_sub(r).min(h - 1))
+                    };
+                    s += v[(yy * w + xx) * RGB + c];
                 }
                 out[(y * w + x) * RGB + c] = s / k;
             }
