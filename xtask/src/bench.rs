@@ -1,5 +1,8 @@
 //! `cargo xtask bench ...`: benchmark drivers that print comparison tables.
 //!
+//! `bench all` runs every benchmark example and collects their tables
+//! into one Markdown file (`target/skyloc/bench/BENCH.md`).
+//!
 //! `bench io` measures point-cloud reading throughput (points/s) of the
 //! `skyloc` readers on the real files in `../shared/data` and on generated
 //! clouds, at 1 and 2 threads, side by side with Open3D (PLY, PCD) and
@@ -34,6 +37,17 @@ pub enum BenchTask {
         #[arg(long)]
         install_peers: bool,
     },
+    /// Every benchmark (retrieval, pairing, depth, rendering, inference,
+    /// enhancement, localisation, then ICP), with the Python/C++ peers
+    /// when installed; the tables go into one Markdown file.
+    All {
+        /// Python environment with the reference libraries.
+        #[arg(long, default_value = "target/bench-venv")]
+        venv: PathBuf,
+        /// The Markdown file written.
+        #[arg(long, default_value = "target/skyloc/bench/BENCH.md")]
+        out: PathBuf,
+    },
     /// ICP registration time and accuracy vs small_gicp and Open3D on the
     /// same synthetic clouds (see crates/skyloc-icp/benches/RESULTS.md).
     Icp {
@@ -47,9 +61,171 @@ pub enum BenchTask {
     },
 }
 
+/// One benchmark of `bench all`: a title and the example it runs.
+struct Example {
+    title: &'static str,
+    package: &'static str,
+    example: &'static str,
+    /// Extra cargo features.
+    features: &'static str,
+    /// Arguments; `{python}` is replaced by the peers' interpreter (the
+    /// pair is dropped when there is none).
+    args: &'static [&'static str],
+}
+
+/// Everything `bench all` runs, in order.
+const EXAMPLES: [Example; 7] = [
+    Example {
+        title: "Retrieval evaluation (streaming GEMM engine)",
+        package: "skyloc-metrics",
+        example: "bench_retrieval",
+        features: "",
+        args: &[],
+    },
+    Example {
+        title: "Drone-to-tile pairing vs the shapely reference",
+        package: "skyloc-dataset",
+        example: "bench_pairing",
+        features: "",
+        args: &["--python", "{python}"],
+    },
+    Example {
+        title: "Top-down depth splats vs the numpy reference",
+        package: "skyloc-dataset",
+        example: "bench_depth",
+        features: "",
+        args: &["--python", "{python}"],
+    },
+    Example {
+        title: "Rendering (RGB + depth + labels, 512 x 384)",
+        package: "skyloc-sim",
+        example: "bench_render",
+        features: "",
+        args: &[],
+    },
+    Example {
+        title: "Inference engines: one 3x3 conv, tract vs ONNX Runtime",
+        package: "skyloc-nn",
+        example: "bench_infer",
+        features: "onnxruntime",
+        args: &[],
+    },
+    Example {
+        title: "Low-light enhancer, frames/s",
+        package: "skyloc-enhance",
+        example: "bench_enhance",
+        features: "onnxruntime",
+        args: &[],
+    },
+    Example {
+        title: "Localisation per frame (enhance + retrieve + regress | ICP)",
+        package: "skyloc-pose",
+        example: "bench_localize",
+        features: "onnxruntime",
+        args: &[],
+    },
+];
+
+/// `bench all`: every benchmark example in release mode, their tables
+/// collected into one Markdown file, then `bench icp` and `bench io`.
+fn bench_all(venv: &Path, out: &Path) -> anyhow::Result<()> {
+    let root = workspace_root();
+    let venv = if venv.is_absolute() {
+        venv.to_path_buf()
+    } else {
+        root.join(venv)
+    };
+    let python = venv.join("bin").join("python");
+    let python = python
+        .exists()
+        .then(|| python.to_string_lossy().into_owned());
+    if python.is_none() {
+        eprintln!(
+            "no Python peers at {} (cargo xtask bench io --install-peers creates them): skyloc only",
+            venv.display()
+        );
+    }
+    let ort = std::env::var_os("SKYLOC_ORT_LIB").is_some();
+    if !ort {
+        eprintln!("SKYLOC_ORT_LIB is not set: ONNX Runtime columns are skipped (docs/NN.md)");
+    }
+    let mut md = String::from(
+        "# skyloc benchmarks\n\nOne run of `cargo xtask bench all` on this machine; compare ratios within a table, not across runs.\n",
+    );
+    for ex in &EXAMPLES {
+        eprintln!("== {}", ex.title);
+        let mut args: Vec<String> = Vec::new();
+        let mut it = ex.args.iter();
+        while let Some(a) = it.next() {
+            if *a == "--python" {
+                let v = it.next();
+                if let (Some(p), Some(_)) = (&python, v) {
+                    args.extend(["--python".to_string(), p.clone()]);
+                }
+            } else {
+                args.push((*a).to_string());
+            }
+        }
+        let mut cmd = Command::new(env!("CARGO"));
+        cmd.current_dir(&root).args([
+            "run",
+            "--release",
+            "--quiet",
+            "-p",
+            ex.package,
+            "--example",
+            ex.example,
+        ]);
+        if ort && !ex.features.is_empty() {
+            cmd.args(["--features", &format!("{}/{}", ex.package, ex.features)]);
+        }
+        let output = cmd
+            .arg("--")
+            .args(&args)
+            .output()
+            .with_context(|| format!("running the {} example", ex.example))?;
+        let text = String::from_utf8_lossy(&output.stdout);
+        let _ = write!(
+            md,
+            "\n## {}\n\n`cargo run --release -p {} --example {}",
+            ex.title, ex.package, ex.example
+        );
+        if !args.is_empty() {
+            let _ = write!(md, " -- {}", args.join(" "));
+        }
+        md.push_str("`\n\n");
+        if output.status.success() {
+            md.push_str(&text);
+        } else {
+            let _ = writeln!(
+                md,
+                "failed ({}): {}",
+                output.status,
+                String::from_utf8_lossy(&output.stderr)
+                    .lines()
+                    .last()
+                    .unwrap_or("")
+            );
+        }
+        print!("{text}");
+    }
+    let out = if out.is_absolute() {
+        out.to_path_buf()
+    } else {
+        root.join(out)
+    };
+    std::fs::create_dir_all(out.parent().unwrap_or(&root))
+        .with_context(|| format!("creating the folder of {}", out.display()))?;
+    std::fs::write(&out, md).with_context(|| format!("writing {}", out.display()))?;
+    eprintln!("wrote {}", out.display());
+    bench_icp("10000,100000", &venv)?;
+    Ok(())
+}
+
 /// Run a benchmark task.
 pub fn run(task: BenchTask) -> anyhow::Result<()> {
     match task {
+        BenchTask::All { venv, out } => bench_all(&venv, &out),
         BenchTask::Io {
             points,
             ascii_points,

@@ -6,12 +6,14 @@
 //! * `cargo xtask build-dataset` — a GTA-UAV-compatible dataset from a
 //!   simulated flight, a flight folder or an OpenDroneMap survey.
 //! * `cargo xtask eval` — evaluation reports (synthetic inputs by default).
+//! * `cargo xtask train` — reproduces the shipped models.
 //! * `cargo xtask bench io` — point-cloud reader throughput, side by side
 //!   with the Python/C++ references when available.
 
 mod bench;
 mod dataset;
 mod eval;
+mod train;
 
 use anyhow::{Context as _, bail};
 use clap::{Parser, Subcommand};
@@ -39,6 +41,9 @@ enum Task {
     /// Evaluation: synthetic self-check (no arguments) or a retrieval run
     /// (--json test.json --query .. --gallery ..); writes target/skyloc/eval/report.md.
     Eval(eval::EvalArgs),
+    /// Reproduce the shipped models (enhance, features, pose) with the
+    /// commands their docs record; says whether the bytes match.
+    Train(train::TrainArgs),
     /// Run benchmarks and print comparison tables.
     #[command(subcommand)]
     Bench(bench::BenchTask),
@@ -51,6 +56,7 @@ fn main() -> anyhow::Result<()> {
         Task::Bench(task) => bench::run(task),
         Task::BuildDataset(args) => dataset::run(&args).map(|_| ()),
         Task::Eval(args) => eval::run(args),
+        Task::Train(args) => train::run(&args),
     }
 }
 
@@ -177,13 +183,21 @@ fn demo(out: &Path) -> anyhow::Result<()> {
     )?;
     // The whole localisation pipeline with the shipped models (enhance,
     // retrieve, regress, ICP against the DSM), day and night, evaluated
-    // against the flight's ground truth.
-    // The last run starts from the flight's noisy GNSS/IMU priors and
-    // refines them with ICP alone.
-    for (variant, name) in [
-        (None, "poses-day.txt"),
-        (Some("night"), "poses-night.txt"),
-        (Some("prior"), "poses-prior-icp.txt"),
+    // against the flight's ground truth; retrieval alone as the baseline
+    // row; and the flight's noisy GNSS/IMU priors refined by ICP alone.
+    let mut reports = Vec::new();
+    for (name, extra) in [
+        ("poses-day.txt", &[][..]),
+        ("poses-night.txt", &["--variant", "night"][..]),
+        (
+            "poses-day-retrieval.txt",
+            &["--no-regression", "--no-icp"][..],
+        ),
+        (
+            "poses-night-retrieval.txt",
+            &["--variant", "night", "--no-regression", "--no-icp"][..],
+        ),
+        ("poses-prior-icp.txt", &["--from-prior"][..]),
     ] {
         let poses = out.join(name);
         let poses_s = poses.to_string_lossy();
@@ -197,13 +211,116 @@ fn demo(out: &Path) -> anyhow::Result<()> {
             "-o",
             &poses_s,
         ];
-        match variant {
-            Some("prior") => args.push("--from-prior"),
-            Some(v) => args.extend(["--variant", v]),
-            None => {}
-        }
+        args.extend(extra);
         skyloc(&bin, &args)?;
+        reports.push(poses.with_extension("json"));
     }
+    // One report with pictures over all of it.
+    let out_s = out.to_string_lossy();
+    let enhanced_s = enhanced.to_string_lossy();
+    let mut args = vec![
+        "report",
+        "-o",
+        &out_s,
+        "--flight",
+        &flight_s,
+        "--map",
+        &dataset_s,
+        "--enhanced",
+        &enhanced_s,
+        "--title",
+        "skyloc demo: procedural scene, day and night",
+    ];
+    let reports_s: Vec<String> = reports
+        .iter()
+        .map(|p| p.to_string_lossy().into_owned())
+        .collect();
+    for r in &reports_s {
+        args.extend(["--localize", r]);
+    }
+    skyloc(&bin, &args)?;
+    let real = match shared_data().map(|d| d.join("brighton")) {
+        Some(b) if b.is_dir() => Some(brighton(&bin, &b, &out.join("brighton"))?),
+        _ => {
+            eprintln!(
+                "skipping the real-data run: ../shared/data/brighton not found (set SKYLOC_SHARED_DATA to the folder holding brighton/)"
+            );
+            None
+        }
+    };
     eprintln!("demo outputs are in {}", out.display());
+    eprintln!("report: {}", out.join("report.html").display());
+    if let Some(r) = real {
+        eprintln!("real-data report (Brighton): {}", r.display());
+    }
     Ok(())
+}
+
+/// The shared real-data folder: `$SKYLOC_SHARED_DATA`, else
+/// `../shared/data` beside the workspace.
+fn shared_data() -> Option<PathBuf> {
+    if let Some(d) = std::env::var_os("SKYLOC_SHARED_DATA") {
+        return Some(PathBuf::from(d));
+    }
+    let d = workspace_root().parent()?.join("shared").join("data");
+    d.is_dir().then_some(d)
+}
+
+/// The pipeline on a real survey (18 DJI photos over Brighton Beach with
+/// their OpenDroneMap ortho, DSM and poses): import, dataset, retrieval,
+/// localisation from the images and from the EXIF prior, report. The
+/// photos have no depth, so ICP does not run. Returns the report path.
+fn brighton(bin: &Path, survey: &Path, out: &Path) -> anyhow::Result<PathBuf> {
+    let flight = out.join("flight");
+    let dataset = out.join("dataset");
+    let (flight_s, dataset_s, out_s) = (
+        flight.to_string_lossy(),
+        dataset.to_string_lossy(),
+        out.to_string_lossy(),
+    );
+    skyloc(
+        bin,
+        &[
+            "dataset",
+            "import-odm",
+            &survey.to_string_lossy(),
+            "-o",
+            &flight_s,
+        ],
+    )?;
+    skyloc(
+        bin,
+        &["dataset", "build", &flight_s, "-o", &dataset_s, "--quiet"],
+    )?;
+    let mut reports = Vec::new();
+    for (name, extra) in [
+        ("poses-images.txt", &["--no-icp"][..]),
+        ("poses-retrieval.txt", &["--no-icp", "--no-regression"][..]),
+        ("poses-prior.txt", &["--no-icp", "--from-prior"][..]),
+    ] {
+        let poses = out.join(name);
+        let poses_s = poses.to_string_lossy();
+        let mut args = vec!["localize", &flight_s, "--map", &dataset_s, "-o", &poses_s];
+        args.extend(extra);
+        skyloc(bin, &args)?;
+        reports.push(poses.with_extension("json").to_string_lossy().into_owned());
+    }
+    let mut args = vec![
+        "report",
+        "-o",
+        &out_s,
+        "--flight",
+        &flight_s,
+        "--map",
+        &dataset_s,
+        "--title",
+        "skyloc on real data: Brighton Beach survey (18 DJI photos, ODM ortho and poses)",
+        // The shipped models never saw Brighton: every photo is held out.
+        "--all-queries",
+    ];
+    for r in &reports {
+        args.extend(["--localize", r]);
+    }
+    skyloc(bin, &args)?;
+    Ok(out.join("report.html"))
 }

@@ -9,7 +9,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 use serde_json::json;
-use skyloc_core::flight::Flight;
+use skyloc_core::flight::{Flight, PoseRecord};
 use skyloc_enhance::{EnhanceParams, Enhancer};
 use skyloc_pose::data::{load_flight, read_rgb};
 use skyloc_pose::eval::{evaluate, markdown};
@@ -239,6 +239,8 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
             "enhanced": r.enhanced,
             "tile": r.tile.as_ref().map(|t| t.0.clone()),
             "tile_score": r.tile.as_ref().map(|t| t.1),
+            "pose": r.pose.as_ref().map(PoseRecord::from_pose),
+            "coarse": r.coarse.as_ref().map(PoseRecord::from_pose),
             "icp": r.icp.as_ref().map(|s| json!({
                 "fitness": s.fitness, "rmse_m": s.rmse_m, "iterations": s.iterations,
                 "points": s.points, "correction_m": s.correction_m, "accepted": s.accepted, "seconds": s.seconds,

@@ -10,6 +10,7 @@ mod eval;
 mod generate;
 mod localize;
 mod register;
+mod report;
 mod retrieve;
 mod sim;
 mod train;
@@ -91,6 +92,9 @@ enum Command {
     /// Poses of drone frames against a map: enhance, retrieve, regress,
     /// refine with ICP (pose file + JSON report; evaluated on flights).
     Localize(localize::LocalizeArgs),
+    /// One HTML / Markdown / JSON report with pictures: retrieval,
+    /// localisation runs, ICP, enhancement.
+    Report(report::ReportArgs),
     /// Train the learned stages (CPU).
     #[command(subcommand)]
     Train(train::TrainCommand),
@@ -205,6 +209,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Embed(args) => embed::run(args)?,
         Command::Retrieve(args) => retrieve::run(args)?,
         Command::Localize(args) => localize::run(args)?,
+        Command::Report(args) => report::run(args)?,
         Command::Train(cmd) => train::run(cmd)?,
         Command::BenchRead { file, repeat } => bench_read(&file, repeat)?,
     }

@@ -515,3 +515,128 @@ fn localize_writes_poses_and_a_report_and_names_a_bad_map() {
         "{err}"
     );
 }
+
+fn skyloc_ok(args: &[&str]) {
+    let r = skyloc(args);
+    assert!(
+        r.status.success(),
+        "skyloc {}: {}",
+        args.join(" "),
+        String::from_utf8_lossy(&r.stderr)
+    );
+}
+
+#[test]
+fn report_of_a_small_flight_has_tables_figures_and_is_deterministic() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).to_string_lossy().into_owned();
+    let (flight, ds, poses) = (p("flight"), p("ds"), p("poses.txt"));
+    skyloc_ok(&[
+        "sim",
+        "flight",
+        "-o",
+        &flight,
+        "--frames",
+        "8",
+        "--size-px",
+        "128",
+        "96",
+    ]);
+    skyloc_ok(&["dataset", "build", &flight, "-o", &ds, "--quiet"]);
+    skyloc_ok(&[
+        "localize",
+        &flight,
+        "--map",
+        &ds,
+        "--dsm-from",
+        &flight,
+        "-o",
+        &poses,
+    ]);
+    let night = dir.path().join("flight").join("variants").join("night");
+    let enh = p("enh");
+    skyloc_ok(&["enhance", night.to_str().unwrap(), "-o", &enh]);
+    let loc = p("poses.json");
+    let report = |out: &str| {
+        skyloc_ok(&[
+            "report",
+            "-o",
+            out,
+            "--flight",
+            &flight,
+            "--map",
+            &ds,
+            "--localize",
+            &loc,
+            "--enhanced",
+            &enh,
+            "--examples",
+            "2",
+        ]);
+    };
+    let (a, b) = (p("a"), p("b"));
+    report(&a);
+    let a = Path::new(&a);
+    let js: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(a.join("report.json")).unwrap()).unwrap();
+    let frames = js["inputs"]["frames"].as_u64().unwrap();
+    assert!(frames > 0);
+    assert_eq!(js["localisation"][0]["frames"].as_u64(), Some(frames));
+    assert!(js["localisation"][0]["rmse_m"].is_number());
+    assert!(js["icp"][0]["icp_ran"].as_u64().unwrap() > 0);
+    // The shipped enhancer brings night frames closer to the day frames.
+    let psnr = &js["enhancement"]["psnr_db_vs_day"];
+    assert!(
+        psnr["enhanced"].as_f64().unwrap() > psnr["night"].as_f64().unwrap(),
+        "{psnr}"
+    );
+    for f in [
+        "error_cdf.svg",
+        "track_0.svg",
+        "map.png",
+        "icp_before_after.svg",
+        "enhancement.png",
+    ] {
+        assert!(a.join("figures").join(f).is_file(), "missing {f}");
+    }
+    let html = std::fs::read_to_string(a.join("report.html")).unwrap();
+    assert!(html.contains("<img src=\"figures/track_0.svg\""));
+    let md = std::fs::read_to_string(a.join("report.md")).unwrap();
+    assert!(md.contains("LumiLoc table 2 layout"), "{md}");
+    // The track plot references the map picture beside it.
+    let track = std::fs::read_to_string(a.join("figures").join("track_0.svg")).unwrap();
+    assert!(track.contains("href=\"map.png\""));
+    // Same inputs, same bytes.
+    report(&b);
+    let b = Path::new(&b);
+    for f in ["report.md", "report.html", "report.json"] {
+        // No output path is printed into the report.
+        assert_eq!(
+            std::fs::read(a.join(f)).unwrap(),
+            std::fs::read(b.join(f)).unwrap(),
+            "{f}"
+        );
+    }
+    for f in ["error_cdf.svg", "map.png", "enhancement.png"] {
+        assert_eq!(
+            std::fs::read(a.join("figures").join(f)).unwrap(),
+            std::fs::read(b.join("figures").join(f)).unwrap(),
+            "{f}"
+        );
+    }
+    // A missing localisation report is named.
+    let r = skyloc(&[
+        "report",
+        "-o",
+        &p("c"),
+        "--flight",
+        &flight,
+        "--map",
+        &ds,
+        "--no-retrieval",
+        "--localize",
+        &p("missing.json"),
+    ]);
+    assert_eq!(r.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("missing.json"));
+}

@@ -23,6 +23,8 @@ pub const SATELLITE_DIR: &str = "satellite";
 pub const CROSS_TRAIN_JSON: &str = "cross-area-drone2sate-train.json";
 /// Cross-area test pairs.
 pub const CROSS_TEST_JSON: &str = "cross-area-drone2sate-test.json";
+/// The same-area test pairs of a dataset.
+pub const SAME_TEST_JSON: &str = "same-area-drone2sate-test.json";
 /// The tile index of a dataset.
 pub const TILES_JSON: &str = "tiles.json";
 
@@ -193,6 +195,15 @@ impl RetrievalData {
         size: usize,
         norm: &Normalisation,
     ) -> Result<Self> {
+        let mut data = Self::load_gallery(root, size, norm)?;
+        data.train = data.read_split(train_json, norm)?;
+        data.test = data.read_split(test_json, norm)?;
+        Ok(data)
+    }
+
+    /// Loads the gallery only (tiles.json and the tiles); `train` and
+    /// `test` are empty, for [`read_split`](Self::read_split).
+    pub fn load_gallery(root: &Path, size: usize, norm: &Normalisation) -> Result<Self> {
         let dir = root.join(SATELLITE_DIR);
         let index_path = root.join(TILES_JSON);
         let tile_index = skyloc_dataset::tiles::TileIndex::read_json(&index_path)?;
@@ -201,22 +212,36 @@ impl RetrievalData {
         }
         let tiles: Vec<String> = tile_index.tiles.iter().map(|t| t.name.clone()).collect();
         let tile_locations = tile_index.tiles.iter().map(|t| t.center_loc).collect();
-        let index: BTreeMap<&str, usize> = tiles
-            .iter()
-            .enumerate()
-            .map(|(i, n)| (n.as_str(), i))
-            .collect();
-        let train = read_split(root, train_json, &index, size, norm)?;
-        let test = read_split(root, test_json, &index, size, norm)?;
         let paths: Vec<PathBuf> = tiles.iter().map(|t| dir.join(t)).collect();
         let tile_images = load_stack(&paths, size, norm)?;
+        let empty = || Split {
+            pairs_json: PathBuf::new(),
+            queries: Vec::new(),
+            images: ImageStack {
+                size,
+                len: 0,
+                data: Vec::new(),
+            },
+        };
         Ok(Self {
             root: root.to_path_buf(),
             tiles,
             tile_locations,
             tile_images,
-            train,
-            test,
+            train: empty(),
+            test: empty(),
         })
+    }
+
+    /// Reads one more split (a pair JSON over this gallery, e.g. the
+    /// same-area test file), its images preprocessed like the gallery's.
+    pub fn read_split(&self, json: &Path, norm: &Normalisation) -> Result<Split> {
+        let index: BTreeMap<&str, usize> = self
+            .tiles
+            .iter()
+            .enumerate()
+            .map(|(i, n)| (n.as_str(), i))
+            .collect();
+        read_split(&self.root, json, &index, self.tile_images.size, norm)
     }
 }

@@ -31,7 +31,8 @@ use candle_core::{Device, Tensor as CTensor};
 use serde::{Deserialize, Serialize};
 use skyloc_metrics::retrieval::io::write_npy_f32;
 use skyloc_metrics::retrieval::{
-    EngineOptions, GalleryLocations, GtaInputs, RetrievalConfig, RetrievalSource, evaluate_gta,
+    EngineOptions, GalleryLocations, GtaInputs, RetrievalConfig, RetrievalMetrics, RetrievalReport,
+    RetrievalSource, evaluate_gta,
 };
 use skyloc_nn::infer::{InferOptions, Model};
 use skyloc_nn::rng::SplitMix64;
@@ -329,6 +330,22 @@ pub fn score(
     dim: usize,
     dir: &Path,
 ) -> Result<RetrievalRow> {
+    let report = score_report(method, data, split, query, gallery, dim, dir)?;
+    Ok(RetrievalRow::from_metrics(method, &report.all))
+}
+
+/// [`score`] with the whole skyloc-metrics report (Recall@K for every K,
+/// accuracy vs distance, conventions).
+#[allow(clippy::too_many_arguments)]
+pub fn score_report(
+    method: &str,
+    data: &RetrievalData,
+    split: &Split,
+    query: &[f32],
+    gallery: &[f32],
+    dim: usize,
+    dir: &Path,
+) -> Result<RetrievalReport> {
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let tag: String = method
         .chars()
@@ -359,7 +376,7 @@ pub fn score(
     let gf = dir.join(format!("{tag}-gallery.npy"));
     write_npy_f32(&qf, split.queries.len(), dim, query)?;
     write_npy_f32(&gf, data.tiles.len(), dim, gallery)?;
-    let report = evaluate_gta(
+    Ok(evaluate_gta(
         &GtaInputs {
             pairs_json: split.pairs_json.clone(),
             gallery_names: gn,
@@ -374,26 +391,32 @@ pub fn score(
         },
         &RetrievalConfig::default(),
         &EngineOptions::default(),
-    )?;
-    let m = &report.all;
-    let at = |v: &[skyloc_metrics::retrieval::AtK], k: usize| {
-        v.iter().find(|a| a.k == k).map_or(f64::NAN, |a| a.value)
-    };
-    let (sdm3, dis1) = m
-        .spatial
-        .as_ref()
-        .map_or((f64::NAN, f64::NAN), |s| (at(&s.sdm, 3), at(&s.dis, 1)));
-    Ok(RetrievalRow {
-        method: method.to_owned(),
-        r1: at(&m.recall, 1),
-        r5: at(&m.recall, 5),
-        r10: at(&m.recall, 10),
-        ap: m.ap_sklearn,
-        sdm3,
-        dis1,
-        queries: m.queries,
-        gallery: m.gallery,
-    })
+    )?)
+}
+
+impl RetrievalRow {
+    /// The table row of `m` (MMGEO table 2 columns; NaN where the metrics
+    /// lack a value, e.g. SDM without locations).
+    pub fn from_metrics(method: &str, m: &RetrievalMetrics) -> Self {
+        let at = |v: &[skyloc_metrics::retrieval::AtK], k: usize| {
+            v.iter().find(|a| a.k == k).map_or(f64::NAN, |a| a.value)
+        };
+        let (sdm3, dis1) = m
+            .spatial
+            .as_ref()
+            .map_or((f64::NAN, f64::NAN), |s| (at(&s.sdm, 3), at(&s.dis, 1)));
+        Self {
+            method: method.to_owned(),
+            r1: at(&m.recall, 1),
+            r5: at(&m.recall, 5),
+            r10: at(&m.recall, 10),
+            ap: m.ap_sklearn,
+            sdm3,
+            dis1,
+            queries: m.queries,
+            gallery: m.gallery,
+        }
+    }
 }
 
 /// Embeds `split`'s queries and the gallery with the ONNX model at `onnx`

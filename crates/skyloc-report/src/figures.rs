@@ -1,0 +1,270 @@
+//! Picture composites for reports: grids of thumbnails with coloured
+//! frames (a query and its top-K retrieved tiles; night / enhanced / day
+//! rows) and map mosaics assembled from tiles. RGB8, deterministic (the
+//! resampling filter and the layout are fixed), written as PNG.
+
+use std::path::Path;
+
+use image::imageops::{self, FilterType};
+use image::{Rgb, RgbImage};
+
+use crate::{Error, Result};
+
+/// Frame width around each cell, pixels.
+pub const FRAME_PX: u32 = 4;
+/// Gap between cells and around the grid, pixels.
+pub const GAP_PX: u32 = 6;
+/// Background of the grid.
+const BACKGROUND: Rgb<u8> = Rgb([255, 255, 255]);
+
+/// How a cell is framed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mark {
+    /// No frame colour (thin grey).
+    Plain,
+    /// The query (blue).
+    Query,
+    /// A positive match (green).
+    Positive,
+    /// A semi-positive match (orange).
+    SemiPositive,
+    /// A wrong match (red).
+    Wrong,
+}
+
+impl Mark {
+    /// The frame colour.
+    pub fn colour(self) -> Rgb<u8> {
+        match self {
+            Mark::Plain => Rgb([200, 200, 200]),
+            Mark::Query => Rgb([31, 119, 180]),
+            Mark::Positive => Rgb([44, 160, 44]),
+            Mark::SemiPositive => Rgb([255, 127, 14]),
+            Mark::Wrong => Rgb([214, 39, 40]),
+        }
+    }
+}
+
+/// Reads a picture as RGB8 (any format the `image` crate reads here).
+pub fn read_rgb(path: &Path) -> Result<RgbImage> {
+    image::open(path)
+        .map(|i| i.to_rgb8())
+        .map_err(|e| Error::Image {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        })
+}
+
+/// Writes `img` as PNG via a temporary file in the same folder and a
+/// rename, so a reader never sees half a picture.
+pub fn write_png(img: &RgbImage, path: &Path) -> Result<()> {
+    let err = |reason: String| Error::Image {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let mut bytes = Vec::new();
+    img.write_to(
+        &mut std::io::Cursor::new(&mut bytes),
+        image::ImageFormat::Png,
+    )
+    .map_err(|e| err(e.to_string()))?;
+    if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| err(e.to_string()))?;
+    }
+    skyloc_core::fsutil::write_bytes_atomic(path, &bytes)?;
+    Ok(())
+}
+
+/// `img` scaled to fit a `w` x `h` box (aspect kept), centred on the
+/// background colour.
+pub fn fit(img: &RgbImage, w: u32, h: u32) -> RgbImage {
+    let mut out = RgbImage::from_pixel(w, h, BACKGROUND);
+    let (iw, ih) = img.dimensions();
+    if iw == 0 || ih == 0 || w == 0 || h == 0 {
+        return out;
+    }
+    let s = (f64::from(w) / f64::from(iw)).min(f64::from(h) / f64::from(ih));
+    let nw = ((f64::from(iw) * s).round() as u32).clamp(1, w);
+    let nh = ((f64::from(ih) * s).round() as u32).clamp(1, h);
+    let small = imageops::resize(img, nw, nh, FilterType::Triangle);
+    imageops::replace(
+        &mut out,
+        &small,
+        i64::from((w - nw) / 2),
+        i64::from((h - nh) / 2),
+    );
+    out
+}
+
+/// A grid: one row per entry, each cell a picture fitted into a
+/// `cell = [w, h]` box inside a [`FRAME_PX`] frame of its mark's colour.
+/// Rows may differ in length (the grid is as wide as the longest).
+pub fn grid(rows: &[Vec<(RgbImage, Mark)>], cell: [u32; 2]) -> Result<RgbImage> {
+    let cols = rows.iter().map(Vec::len).max().unwrap_or(0) as u32;
+    let [cw, ch] = cell;
+    if rows.is_empty() || cols == 0 || cw == 0 || ch == 0 {
+        return Err(Error::invalid("grid", "no pictures, or a zero cell size"));
+    }
+    let (pitch_x, pitch_y) = (cw + 2 * FRAME_PX + GAP_PX, ch + 2 * FRAME_PX + GAP_PX);
+    let width = GAP_PX + cols * pitch_x;
+    let height = GAP_PX + rows.len() as u32 * pitch_y;
+    let mut out = RgbImage::from_pixel(width, height, BACKGROUND);
+    for (r, row) in rows.iter().enumerate() {
+        for (c, (img, mark)) in row.iter().enumerate() {
+            let x0 = GAP_PX + c as u32 * pitch_x;
+            let y0 = GAP_PX + r as u32 * pitch_y;
+            let framed = RgbImage::from_pixel(cw + 2 * FRAME_PX, ch + 2 * FRAME_PX, mark.colour());
+            imageops::replace(&mut out, &framed, i64::from(x0), i64::from(y0));
+            imageops::replace(
+                &mut out,
+                &fit(img, cw, ch),
+                i64::from(x0 + FRAME_PX),
+                i64::from(y0 + FRAME_PX),
+            );
+        }
+    }
+    Ok(out)
+}
+
+/// One tile of a [`mosaic`]: a picture and the rectangle it covers,
+/// `[x0, y0, x1, y1]` in the caller's planar frame (y down).
+#[derive(Debug, Clone)]
+pub struct PlacedTile {
+    /// The picture.
+    pub image: RgbImage,
+    /// Covered rectangle, `x0 < x1`, `y0 < y1`.
+    pub bounds: [f64; 4],
+}
+
+/// Pastes tiles into one picture covering their union, `px_per_unit`
+/// pixels per frame unit (later tiles over earlier ones). Returns the
+/// picture and the rectangle it covers.
+pub fn mosaic(tiles: &[PlacedTile], px_per_unit: f64) -> Result<(RgbImage, [f64; 4])> {
+    if tiles.is_empty() || !(px_per_unit.is_finite() && px_per_unit > 0.0) {
+        return Err(Error::invalid(
+            "mosaic",
+            "no tiles, or a non-positive scale",
+        ));
+    }
+    let mut ext = [
+        f64::INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::NEG_INFINITY,
+    ];
+    for t in tiles {
+        let [x0, y0, x1, y1] = t.bounds;
+        if !(x0 < x1 && y0 < y1) {
+            return Err(Error::invalid(
+                "mosaic",
+                format!("empty tile bounds {:?}", t.bounds),
+            ));
+        }
+        ext = [
+            ext[0].min(x0),
+            ext[1].min(y0),
+            ext[2].max(x1),
+            ext[3].max(y1),
+        ];
+    }
+    let w = ((ext[2] - ext[0]) * px_per_unit).round().max(1.0) as u32;
+    let h = ((ext[3] - ext[1]) * px_per_unit).round().max(1.0) as u32;
+    const MAX_SIDE: u32 = 8192;
+    if w > MAX_SIDE || h > MAX_SIDE {
+        return Err(Error::invalid(
+            "mosaic",
+            format!("{w} x {h} pixels is too large"),
+        ));
+    }
+    let mut out = RgbImage::from_pixel(w, h, BACKGROUND);
+    for t in tiles {
+        let [x0, y0, x1, y1] = t.bounds;
+        let px0 = ((x0 - ext[0]) * px_per_unit).round() as i64;
+        let py0 = ((y0 - ext[1]) * px_per_unit).round() as i64;
+        let px1 = ((x1 - ext[0]) * px_per_unit).round() as i64;
+        let py1 = ((y1 - ext[1]) * px_per_unit).round() as i64;
+        let (tw, th) = ((px1 - px0).max(1) as u32, (py1 - py0).max(1) as u32);
+        let small = imageops::resize(&t.image, tw, th, FilterType::Triangle);
+        imageops::replace(&mut out, &small, px0, py0);
+    }
+    Ok((out, ext))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn solid(w: u32, h: u32, c: [u8; 3]) -> RgbImage {
+        RgbImage::from_pixel(w, h, Rgb(c))
+    }
+
+    #[test]
+    fn grid_frames_cells_in_their_colours() {
+        let rows = vec![
+            vec![
+                (solid(40, 20, [0, 0, 0]), Mark::Query),
+                (solid(10, 10, [9, 9, 9]), Mark::Positive),
+            ],
+            vec![(solid(10, 10, [9, 9, 9]), Mark::Wrong)],
+        ];
+        let g = grid(&rows, [20, 20]).unwrap();
+        let pitch = 20 + 2 * FRAME_PX + GAP_PX;
+        assert_eq!(g.dimensions(), (GAP_PX + 2 * pitch, GAP_PX + 2 * pitch));
+        // Frame pixels.
+        assert_eq!(*g.get_pixel(GAP_PX, GAP_PX), Mark::Query.colour());
+        assert_eq!(
+            *g.get_pixel(GAP_PX + pitch, GAP_PX),
+            Mark::Positive.colour()
+        );
+        assert_eq!(*g.get_pixel(GAP_PX, GAP_PX + pitch), Mark::Wrong.colour());
+        // The wide query is letterboxed: its centre is black, its top band
+        // background.
+        let c = GAP_PX + FRAME_PX;
+        assert_eq!(*g.get_pixel(c + 10, c + 10), Rgb([0, 0, 0]));
+        assert_eq!(*g.get_pixel(c + 10, c + 1), BACKGROUND);
+        // The missing cell of row 2 stays background.
+        assert_eq!(
+            *g.get_pixel(GAP_PX + pitch + 5, GAP_PX + pitch + 5),
+            BACKGROUND
+        );
+        assert!(grid(&[], [20, 20]).is_err());
+        assert_eq!(
+            grid(&rows, [30, 20]).unwrap().width(),
+            GAP_PX + 2 * (30 + 2 * FRAME_PX + GAP_PX)
+        );
+    }
+
+    #[test]
+    fn mosaic_places_tiles_by_bounds() {
+        let tiles = vec![
+            PlacedTile {
+                image: solid(8, 8, [255, 0, 0]),
+                bounds: [0.0, 0.0, 10.0, 10.0],
+            },
+            PlacedTile {
+                image: solid(8, 8, [0, 0, 255]),
+                bounds: [10.0, 10.0, 20.0, 20.0],
+            },
+        ];
+        let (m, ext) = mosaic(&tiles, 2.0).unwrap();
+        assert_eq!(ext, [0.0, 0.0, 20.0, 20.0]);
+        assert_eq!(m.dimensions(), (40, 40));
+        assert_eq!(*m.get_pixel(5, 5), Rgb([255, 0, 0]));
+        assert_eq!(*m.get_pixel(35, 35), Rgb([0, 0, 255]));
+        assert_eq!(*m.get_pixel(35, 5), BACKGROUND);
+        assert!(mosaic(&tiles, 0.0).is_err());
+    }
+
+    #[test]
+    fn png_round_trips_atomically() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("sub").join("a.png");
+        let img = solid(3, 2, [1, 2, 3]);
+        write_png(&img, &p).unwrap();
+        assert_eq!(read_rgb(&p).unwrap(), img);
+        let e = read_rgb(&dir.path().join("missing.png"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("missing.png"), "{e}");
+    }
+}

@@ -1,0 +1,194 @@
+//! `cargo xtask train`: reproduces the shipped models with the commands
+//! their docs record (docs/ENHANCE.md, docs/FEATURES.md, docs/POSE.md),
+//! then says, per model, whether the new ONNX is byte-identical to the
+//! shipped one and where the new metrics are. Training is seeded and its
+//! parallel reductions have a fixed order, so on the same thread count the
+//! bytes should match.
+//!
+//! Times on the 2-core VM: enhance about 9 min, features about 20 min
+//! (simulation and dataset build included), pose about 60 min.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context as _;
+use clap::{Args, ValueEnum};
+
+use crate::{Profile, build_skyloc, skyloc, workspace_root};
+
+/// Which model to train.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Which {
+    /// The low-light enhancer (crates/skyloc-enhance/model).
+    Enhance,
+    /// EffiVGG (crates/skyloc-features/model).
+    Features,
+    /// The pose regressor (crates/skyloc-pose/model).
+    Pose,
+    /// All three, in that order.
+    All,
+}
+
+/// Arguments of `cargo xtask train`.
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// Which model.
+    #[arg(value_enum, default_value_t = Which::All)]
+    which: Which,
+    /// Output folder (one subfolder per model; runs resume).
+    #[arg(long, default_value = "target/skyloc/train")]
+    out: PathBuf,
+    /// Training threads (the shipped models used 2).
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+}
+
+/// Runs `cargo xtask train`.
+pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
+    let bin = build_skyloc(Profile::Release)?;
+    let out = if args.out.is_absolute() {
+        args.out.clone()
+    } else {
+        workspace_root().join(&args.out)
+    };
+    let threads = args.threads.to_string();
+    let mut results = Vec::new();
+    let all = args.which == Which::All;
+    if all || args.which == Which::Enhance {
+        let run = out.join("enhance");
+        skyloc(
+            &bin,
+            &[
+                "train",
+                "enhance",
+                "--out",
+                &run.to_string_lossy(),
+                "--threads",
+                &threads,
+            ],
+        )?;
+        results.push((
+            "enhance",
+            run.join("enhance.onnx"),
+            "skyloc-enhance/model/enhance.onnx",
+        ));
+    }
+    if all || args.which == Which::Features {
+        let dir = out.join("features");
+        let flight = dir.join("flight");
+        let ds = dir.join("ds");
+        let run = dir.join("run");
+        let (flight_s, ds_s) = (flight.to_string_lossy(), ds.to_string_lossy());
+        skyloc(
+            &bin,
+            &[
+                "sim",
+                "flight",
+                "-o",
+                &flight_s,
+                "--frames",
+                "400",
+                "--flight-seed",
+                "3",
+            ],
+        )?;
+        skyloc(
+            &bin,
+            &["dataset", "build", &flight_s, "-o", &ds_s, "--quiet"],
+        )?;
+        skyloc(
+            &bin,
+            &[
+                "train",
+                "features",
+                "--dataset",
+                &ds_s,
+                "--out",
+                &run.to_string_lossy(),
+                "--size",
+                "96",
+                "--steps",
+                "300",
+                "--threads",
+                &threads,
+            ],
+        )?;
+        results.push((
+            "features",
+            run.join("effivgg.onnx"),
+            "skyloc-features/model/effivgg.onnx",
+        ));
+    }
+    if all || args.which == Which::Pose {
+        let dir = out.join("pose");
+        let train = dir.join("train-flight");
+        let test = dir.join("test-flight");
+        let run = dir.join("run");
+        let (train_s, test_s) = (train.to_string_lossy(), test.to_string_lossy());
+        skyloc(
+            &bin,
+            &[
+                "sim",
+                "flight",
+                "-o",
+                &train_s,
+                "--frames",
+                "1600",
+                "--flight-seed",
+                "21",
+                "--size-px",
+                "256",
+                "192",
+            ],
+        )?;
+        skyloc(
+            &bin,
+            &[
+                "sim",
+                "flight",
+                "-o",
+                &test_s,
+                "--frames",
+                "150",
+                "--flight-seed",
+                "22",
+            ],
+        )?;
+        skyloc(
+            &bin,
+            &[
+                "train",
+                "pose",
+                "--flight",
+                &train_s,
+                "--test",
+                &test_s,
+                "--out",
+                &run.to_string_lossy(),
+                "--threads",
+                &threads,
+            ],
+        )?;
+        results.push(("pose", run.join("pose.onnx"), "skyloc-pose/model/pose.onnx"));
+    }
+    println!("| model | new ONNX | same bytes as the shipped one |");
+    println!("|---|---|---|");
+    for (name, new, shipped) in results {
+        let shipped = workspace_root().join("crates").join(shipped);
+        println!(
+            "| {name} | {} | {} |",
+            new.display(),
+            if same_bytes(&new, &shipped)? {
+                "yes"
+            } else {
+                "no (see the run's metrics.json)"
+            }
+        );
+    }
+    Ok(())
+}
+
+fn same_bytes(a: &Path, b: &Path) -> anyhow::Result<bool> {
+    let x = std::fs::read(a).with_context(|| format!("reading {}", a.display()))?;
+    let y = std::fs::read(b).with_context(|| format!("reading {}", b.display()))?;
+    Ok(x == y)
+}
