@@ -3,8 +3,9 @@
 //!
 //! - Retrieval on the map dataset's test pairs with the shipped EffiVGG
 //!   and the raw-pixel baseline, in MMGEO table 2's layout (cross-area and
-//!   same-area R@1, R@5, AP, SDM@3, Dis@1), Recall@K and accuracy-vs-
-//!   distance curves, and queries with their top-5 tiles framed green
+//!   same-area R@1, R@5, AP, SDM@3, Dis@1; night queries raw and
+//!   enhanced), Recall@K and accuracy-vs-distance curves, and queries with
+//!   their top-5 tiles framed green
 //!   (positive), orange (semi-positive) or red (wrong).
 //! - Localisation from `skyloc localize` reports: LumiLoc table 2's layout
 //!   (position RMSE, max and std per condition), 6-DoF threshold accuracy,
@@ -27,7 +28,7 @@ use skyloc_core::flight::PoseRecord;
 use skyloc_core::fsutil::write_bytes_atomic;
 use skyloc_core::pose::Pose;
 use skyloc_dataset::tiles::TileIndex;
-use skyloc_features::data::{CROSS_TEST_JSON, RetrievalData, SAME_TEST_JSON};
+use skyloc_features::data::{CROSS_TEST_JSON, RetrievalData, SAME_TEST_JSON, Split, load_stack};
 
 use skyloc_features::retrieve::top_k;
 use skyloc_features::train::{RetrievalRow, embed_stack, score_report, thumbnail_descriptors};
@@ -188,7 +189,7 @@ pub fn run(args: ReportArgs) -> anyhow::Result<()> {
         json!({"flight": args.flight, "map": args.map, "frames": samples.len(), "tiles": tiles.tiles.len()}),
     );
     if !args.no_retrieval {
-        retrieval_section(&args, &mut out)?;
+        retrieval_section(&args, &samples, &mut out)?;
     }
     if !args.localize.is_empty() {
         localisation_section(&args, &samples, &tiles, &mut out)?;
@@ -217,10 +218,19 @@ pub fn run(args: ReportArgs) -> anyhow::Result<()> {
 struct Scored {
     setting: &'static str,
     method: &'static str,
+    /// MMGEO's modality column (query -> gallery).
+    modality: &'static str,
+    /// Drawn in the curves (day queries only: the night rows are in the
+    /// table).
+    curve: bool,
     metrics: RetrievalMetrics,
 }
 
-fn retrieval_section(args: &ReportArgs, out: &mut Out) -> anyhow::Result<()> {
+fn retrieval_section(
+    args: &ReportArgs,
+    samples: &[PoseSample],
+    out: &mut Out,
+) -> anyhow::Result<()> {
     let opts = crate::enhance::infer_options(&args.backend, args.threads)?;
     let model = skyloc_features::builtin::model(&opts)?;
     let size = skyloc_features::builtin::input_size()?;
@@ -235,7 +245,7 @@ fn retrieval_section(args: &ReportArgs, out: &mut Out) -> anyhow::Result<()> {
     let (pix_gallery, pix_dim) = thumbnail_descriptors(&data.tile_images);
     let eval_dir = args.out.join("retrieval");
     let mut scored = Vec::new();
-    let mut example: Option<(PathBuf, Vec<f32>, skyloc_features::data::Split)> = None;
+    let mut example: Option<(PathBuf, Vec<f32>, Split)> = None;
     let mut settings: Vec<(&'static str, PathBuf)> = vec![
         ("Cross-Area", args.map.join(CROSS_TEST_JSON)),
         ("Same-Area", args.map.join(SAME_TEST_JSON)),
@@ -265,6 +275,8 @@ fn retrieval_section(args: &ReportArgs, out: &mut Out) -> anyhow::Result<()> {
         scored.push(Scored {
             setting,
             method: "EffiVGG (shipped, fused)",
+            modality: "I->I",
+            curve: true,
             metrics: r.all,
         });
         let (pq, _) = thumbnail_descriptors(&split.images);
@@ -280,8 +292,29 @@ fn retrieval_section(args: &ReportArgs, out: &mut Out) -> anyhow::Result<()> {
         scored.push(Scored {
             setting,
             method: "raw pixels 16x16",
+            modality: "I->I",
+            curve: true,
             metrics: r.all,
         });
+        // The same queries at night, raw and through the shipped enhancer.
+        for (method, paths) in night_queries(args, samples, &split)? {
+            let images = load_stack(&paths, size, &norm).map_err(bad)?;
+            let night = Split {
+                pairs_json: split.pairs_json.clone(),
+                queries: split.queries.clone(),
+                images,
+            };
+            let (qn, _) = embed_stack(&model, &night.images)?;
+            let dir = eval_dir.join(format!("{tag}-{}", method.replace([' ', ','], "-")));
+            let r = score_report("EffiVGG", &data, &night, &qn, &gallery, dim, &dir)?;
+            scored.push(Scored {
+                setting,
+                method,
+                modality: "I(night)->I",
+                curve: false,
+                metrics: r.all,
+            });
+        }
         // The strips show the last split evaluated (same-area when present:
         // its queries fly over tiles the model has seen).
         example = Some((json_path, q, split));
@@ -328,7 +361,11 @@ fn retrieval_section(args: &ReportArgs, out: &mut Out) -> anyhow::Result<()> {
     }
     let mut js = BTreeMap::new();
     for m in &methods {
-        let mut row = vec![m.to_string(), "I->I".into()];
+        let modality = scored
+            .iter()
+            .find(|x| x.method == *m)
+            .map_or("I->I", |x| x.modality);
+        let mut row = vec![m.to_string(), modality.to_string()];
         for s in &settings {
             match scored.iter().find(|x| x.setting == *s && x.method == *m) {
                 Some(x) => {
@@ -348,12 +385,19 @@ fn retrieval_section(args: &ReportArgs, out: &mut Out) -> anyhow::Result<()> {
         table.rows.push(row);
     }
     out.doc.table(table);
+    if scored.iter().any(|s| !s.curve) {
+        out.doc.paragraph(format!(
+            "Night rows: the same test queries in the flight's '{}' variant, as captured and through the shipped low-light enhancer, against the same day-time tiles.",
+            args.variant
+        ));
+    }
     out.json
         .insert("retrieval".into(), serde_json::to_value(js)?);
     // Curves.
     let series = |f: &dyn Fn(&RetrievalMetrics) -> Vec<[f64; 2]>| -> Vec<Series> {
         scored
             .iter()
+            .filter(|s| s.curve)
             .map(|s| Series {
                 name: format!("{} {}", s.setting, short(s.method)),
                 points: f(&s.metrics),
@@ -400,6 +444,68 @@ fn retrieval_section(args: &ReportArgs, out: &mut Out) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// EffiVGG on night queries.
+const NIGHT: &str = "EffiVGG, night queries";
+/// EffiVGG on enhanced night queries.
+const NIGHT_ENHANCED: &str = "EffiVGG, night queries + enhancer";
+
+/// The night variants of `split`'s query frames (matched to flight frames
+/// by file stem), and their enhanced versions when `--enhanced` holds
+/// them all; empty when some query has no night variant.
+fn night_queries(
+    args: &ReportArgs,
+    samples: &[PoseSample],
+    split: &Split,
+) -> anyhow::Result<Vec<(&'static str, Vec<PathBuf>)>> {
+    let night_of: BTreeMap<&str, &Path> = samples
+        .iter()
+        .filter_map(|s| {
+            let v = s.variants.iter().find(|(k, _)| *k == args.variant)?;
+            Some((s.name.as_str(), v.1.as_path()))
+        })
+        .collect();
+    let stem = |n: &str| {
+        Path::new(n)
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+    };
+    let night: Option<Vec<PathBuf>> = split
+        .queries
+        .iter()
+        .map(|q| stem(&q.name).and_then(|s| night_of.get(s.as_str()).map(|p| p.to_path_buf())))
+        .collect();
+    let Some(night) = night else {
+        return Ok(Vec::new());
+    };
+    let mut out = Vec::new();
+    if let Some(dir) = &args.enhanced {
+        let enhanced = images_by_stem(dir)?;
+        let e: Option<Vec<PathBuf>> = night
+            .iter()
+            .map(|p| {
+                p.file_stem()
+                    .and_then(|s| enhanced.get(s.to_string_lossy().as_ref()).cloned())
+            })
+            .collect();
+        if let Some(e) = e {
+            out.push((NIGHT_ENHANCED, e));
+        }
+    }
+    out.insert(0, (NIGHT, night));
+    Ok(out)
+}
+
+/// The pictures of a folder by file stem.
+fn images_by_stem(dir: &Path) -> anyhow::Result<BTreeMap<String, PathBuf>> {
+    Ok(crate::enhance::images_in(dir)?
+        .into_iter()
+        .filter_map(|p| {
+            let stem = p.file_stem()?.to_string_lossy().into_owned();
+            Some((stem, p))
+        })
+        .collect())
+}
+
 /// The union of the same-area train and test pair files (every drone
 /// image once), for a model that never saw this dataset: all its queries
 /// are held out. Written under `dir`; returns its path.
@@ -441,7 +547,7 @@ fn strips(
     dim: usize,
     json_path: &Path,
     q: &[f32],
-    split: &skyloc_features::data::Split,
+    split: &Split,
 ) -> anyhow::Result<()> {
     let n = split.queries.len();
     let shown = args.examples.min(n);
@@ -936,13 +1042,7 @@ fn enhancement_section(
     samples: &[PoseSample],
     out: &mut Out,
 ) -> anyhow::Result<()> {
-    let enhanced: BTreeMap<String, PathBuf> = crate::enhance::images_in(dir)?
-        .into_iter()
-        .filter_map(|p| {
-            let stem = p.file_stem()?.to_string_lossy().into_owned();
-            Some((stem, p))
-        })
-        .collect();
+    let enhanced = images_by_stem(dir)?;
     let mut triples = Vec::new();
     for s in samples {
         let Some(night) = s

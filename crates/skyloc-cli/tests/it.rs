@@ -590,6 +590,11 @@ fn report_of_a_small_flight_has_tables_figures_and_is_deterministic() {
         psnr["enhanced"].as_f64().unwrap() > psnr["night"].as_f64().unwrap(),
         "{psnr}"
     );
+    // Every evaluated split also has its night rows, raw and enhanced.
+    if let Some(r) = js["retrieval"].as_object() {
+        let night = r.keys().filter(|k| k.contains("night queries")).count();
+        assert_eq!(night, r.len() / 2, "{:?}", r.keys().collect::<Vec<_>>());
+    }
     for f in [
         "error_cdf.svg",
         "track_0.svg",
