@@ -241,6 +241,7 @@ fn retrieval_section(
         .and_then(|i| i.normalisation.clone())
         .ok_or_else(|| bad("the shipped EffiVGG contract has no input normalisation"))?;
     let data = RetrievalData::load_gallery(&args.map, size, &norm).map_err(bad)?;
+    eprintln!("retrieval: embedding {} tiles", data.tiles.len());
     let (gallery, dim) = embed_stack(&model, &data.tile_images)?;
     let (pix_gallery, pix_dim) = thumbnail_descriptors(&data.tile_images);
     let eval_dir = args.out.join("retrieval");
@@ -261,6 +262,7 @@ fn retrieval_section(
         if split.queries.is_empty() {
             continue;
         }
+        eprintln!("retrieval: {setting}, {} queries", split.queries.len());
         let tag = setting.to_lowercase();
         let (q, _) = embed_stack(&model, &split.images)?;
         let r = score_report(
@@ -722,6 +724,7 @@ fn localisation_section(
     tiles: &TileIndex,
     out: &mut Out,
 ) -> anyhow::Result<()> {
+    eprintln!("localisation: {} run(s)", args.localize.len());
     let runs = args
         .localize
         .iter()
@@ -1060,6 +1063,7 @@ fn enhancement_section(
             triples.push((s.image.clone(), night.clone(), e.clone()));
         }
     }
+    eprintln!("enhancement: {} frames", triples.len());
     out.doc.heading(1, "Low-light enhancement");
     if triples.is_empty() {
         out.doc.paragraph(format!(
