@@ -5,8 +5,10 @@
 //! parallel reductions have a fixed order, so on the same thread count the
 //! bytes should match.
 //!
-//! Times on the 2-core VM: enhance about 9 min, features about 20 min
-//! (simulation and dataset build included), pose about 60 min.
+//! Measured on the 2-core VM: `cargo xtask train enhance` rebuilt the
+//! shipped `enhance.onnx` byte for byte (release build 15 min, training
+//! 201 s). Features take about 20 min (simulation and dataset build
+//! included), pose about an hour.
 
 use std::path::{Path, PathBuf};
 
