@@ -9,7 +9,9 @@
 //!   (positive), orange (semi-positive) or red (wrong).
 //! - Localisation from `skyloc localize` reports: LumiLoc table 2's layout
 //!   (position RMSE, max and std per condition), 6-DoF threshold accuracy,
-//!   error CDFs, trajectories over the map, ICP before/after.
+//!   error CDFs, trajectories over the map, ICP before/after (a table, an
+//!   error CDF, and a frame's pixels placed on the map through its depth
+//!   with the pose before and after ICP).
 //! - Low-light enhancement: night / enhanced / day pictures and the SNR of
 //!   each set (LumiLoc table 1: noon vs evening), PSNR / SSIM against day.
 //!
@@ -169,7 +171,7 @@ fn num(v: f64, digits: usize) -> String {
 pub fn run(args: ReportArgs) -> anyhow::Result<()> {
     std::fs::create_dir_all(args.out.join(FIGURES))
         .with_context(|| format!("creating {}", args.out.display()))?;
-    let (_, samples) = load_flight(&args.flight).map_err(bad)?;
+    let (flight, samples) = load_flight(&args.flight).map_err(bad)?;
     let tiles_path = args.map.join(skyloc_features::data::TILES_JSON);
     let tiles = TileIndex::read_json(&tiles_path).map_err(bad)?;
     let mut out = Out {
@@ -192,7 +194,7 @@ pub fn run(args: ReportArgs) -> anyhow::Result<()> {
         retrieval_section(&args, &samples, &mut out)?;
     }
     if !args.localize.is_empty() {
-        localisation_section(&args, &samples, &tiles, &mut out)?;
+        localisation_section(&args, &flight, &samples, &tiles, &mut out)?;
     }
     if let Some(dir) = &args.enhanced {
         enhancement_section(&args, dir, &samples, &mut out)?;
@@ -645,6 +647,14 @@ struct IcpDetail {
     accepted: bool,
 }
 
+/// The inputs the ICP pictures read.
+struct Ctx<'a> {
+    args: &'a ReportArgs,
+    flight: &'a skyloc_core::flight::Flight,
+    samples: &'a [PoseSample],
+    tiles: &'a TileIndex,
+}
+
 /// One run, aligned with the flight's frames.
 struct Run {
     label: String,
@@ -720,6 +730,7 @@ fn position_errors(gt: &[Pose], est: &[Option<Pose>]) -> Vec<f64> {
 
 fn localisation_section(
     args: &ReportArgs,
+    flight: &skyloc_core::flight::Flight,
     samples: &[PoseSample],
     tiles: &TileIndex,
     out: &mut Out,
@@ -877,7 +888,17 @@ fn localisation_section(
         )?);
     }
     out.doc.figures(figs);
-    icp_section(&runs, &gt, out)
+    icp_section(
+        &Ctx {
+            args,
+            flight,
+            samples,
+            tiles,
+        },
+        &runs,
+        &gt,
+        out,
+    )
 }
 
 /// A legend-sized name of a run: "full + ICP, night".
@@ -889,7 +910,7 @@ fn short_label(row: &PoseRow) -> String {
     format!("{m}, {}", row.condition)
 }
 
-fn icp_section(runs: &[Run], gt: &[Pose], out: &mut Out) -> anyhow::Result<()> {
+fn icp_section(ctx: &Ctx<'_>, runs: &[Run], gt: &[Pose], out: &mut Out) -> anyhow::Result<()> {
     let with_icp: Vec<&Run> = runs.iter().filter(|r| r.icp_ran > 0).collect();
     if with_icp.is_empty() {
         return Ok(());
@@ -957,6 +978,13 @@ fn icp_section(runs: &[Run], gt: &[Pose], out: &mut Out) -> anyhow::Result<()> {
         "Error CDF of the coarse pose and of the ICP-refined pose",
     )?;
     out.doc.figures(vec![f]);
+    let mut pics = Vec::new();
+    for (k, r) in with_icp.iter().enumerate() {
+        if let Some(f) = icp_picture(ctx, r, gt, out, &format!("icp_frame_{k}.png"))? {
+            pics.push(f);
+        }
+    }
+    out.doc.figures(pics);
     Ok(())
 }
 
@@ -977,6 +1005,180 @@ fn finite_stats(v: &[f64]) -> (f64, f64) {
     (rmse, median)
 }
 
+/// The tiles of `zoom` (meeting `extent` when given) with their loc
+/// rectangles.
+fn placed_tiles(
+    args: &ReportArgs,
+    tiles: &TileIndex,
+    zoom: u32,
+    extent: Option<[f64; 4]>,
+) -> anyhow::Result<Vec<PlacedTile>> {
+    let dir = args.map.join(skyloc_features::data::SATELLITE_DIR);
+    let mut placed = Vec::new();
+    for t in tiles.tiles.iter().filter(|t| t.zoom == zoom) {
+        let a = tiles.loc_from_map(t.bounds[0]);
+        let b = tiles.loc_from_map(t.bounds[1]);
+        let r = [
+            a[0].min(b[0]),
+            a[1].min(b[1]),
+            a[0].max(b[0]),
+            a[1].max(b[1]),
+        ];
+        if let Some(e) = extent
+            && (r[2] < e[0] || r[0] > e[2] || r[3] < e[1] || r[1] > e[3])
+        {
+            continue;
+        }
+        placed.push(PlacedTile {
+            image: figures::read_rgb(&dir.join(&t.name))?,
+            bounds: r,
+        });
+    }
+    Ok(placed)
+}
+
+/// The ICP picture is drawn when the refined frame is at most this far
+/// from the truth, metres.
+const ICP_PICTURE_MAX_ERROR_M: f64 = 25.0;
+/// Side of the ICP picture crops, pixels.
+const ICP_CROP_PX: f64 = 480.0;
+/// Depth pixels used per side step in the ICP picture.
+const ICP_DEPTH_STRIDE: usize = 2;
+/// Weight of the frame's colour over the map in the ICP picture.
+const ICP_FRAME_ALPHA: f64 = 0.6;
+/// Margin around the frame's footprint in the ICP picture (fraction).
+const ICP_MARGIN: f64 = 0.15;
+
+/// One frame of a run with ICP: its pixels placed on the map (finest
+/// tiles) through the depth with the coarse pose and with the refined
+/// pose, side by side. The frame is the one ICP improved most; none when
+/// it still ends more than [`ICP_PICTURE_MAX_ERROR_M`] from the truth.
+fn icp_picture(
+    ctx: &Ctx<'_>,
+    run: &Run,
+    gt: &[Pose],
+    out: &Out,
+    name: &str,
+) -> anyhow::Result<Option<Figure>> {
+    let (args, flight, samples, tiles) = (ctx.args, ctx.flight, ctx.samples, ctx.tiles);
+    let before = position_errors(gt, &run.coarse);
+    let after = position_errors(gt, &run.fine);
+    let gain = |i: usize| before[i] - after[i];
+    let best = (0..samples.len())
+        .filter(|&i| gain(i).is_finite() && samples[i].depth.is_some())
+        .max_by(|&a, &b| gain(a).total_cmp(&gain(b)));
+    let (Some(i), Some(zoom)) = (best, tiles.tiles.iter().map(|t| t.zoom).max()) else {
+        return Ok(None);
+    };
+    let (Some(coarse), Some(fine), Some(depth_path)) =
+        (&run.coarse[i], &run.fine[i], &samples[i].depth)
+    else {
+        return Ok(None);
+    };
+    // Far from the truth, a crop around the estimate shows the wrong place.
+    if gain(i) <= 0.0 || after[i] > ICP_PICTURE_MAX_ERROR_M {
+        return Ok(None);
+    }
+    let depth = skyloc_core::raster::read_f32(depth_path).map_err(bad)?;
+    let k = flight.intrinsics(&flight.frames[i]).map_err(bad)?;
+    let img = figures::read_rgb(&samples[i].image)?;
+    let (inv_b, inv_a) = (coarse.inverse(), fine.inverse());
+    let sx = f64::from(k.width) / depth.width as f64;
+    let sy = f64::from(k.height) / depth.height as f64;
+    // (loc before, loc after, colour) per sampled depth pixel.
+    let mut pts = Vec::new();
+    for row in (0..depth.height).step_by(ICP_DEPTH_STRIDE) {
+        for col in (0..depth.width).step_by(ICP_DEPTH_STRIDE) {
+            let z = f64::from(depth.data[(row * depth.width + col) * depth.bands]);
+            if !(z.is_finite() && z > 0.0) {
+                continue;
+            }
+            let (u, v) = ((col as f64 + 0.5) * sx, (row as f64 + 0.5) * sy);
+            let ray = k.unproject([u, v]);
+            let p = [ray[0] * z / ray[2], ray[1] * z / ray[2], z];
+            let (wb, wa) = (inv_b.transform_point(p), inv_a.transform_point(p));
+            let px = (u as u32).min(img.width().saturating_sub(1));
+            let py = (v as u32).min(img.height().saturating_sub(1));
+            pts.push((
+                tiles.loc_from_map([wb[0], wb[1]]),
+                tiles.loc_from_map([wa[0], wa[1]]),
+                img.get_pixel(px, py).0,
+            ));
+        }
+    }
+    if pts.is_empty() {
+        return Ok(None);
+    }
+    let mut e = [
+        f64::INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::NEG_INFINITY,
+    ];
+    for (b, a, _) in &pts {
+        for q in [b, a] {
+            e = [
+                e[0].min(q[0]),
+                e[1].min(q[1]),
+                e[2].max(q[0]),
+                e[3].max(q[1]),
+            ];
+        }
+    }
+    let side = (e[2] - e[0]).max(e[3] - e[1]) * (1.0 + 2.0 * ICP_MARGIN);
+    let (cx, cy) = (0.5 * (e[0] + e[2]), 0.5 * (e[1] + e[3]));
+    let ext = [
+        cx - side / 2.0,
+        cy - side / 2.0,
+        cx + side / 2.0,
+        cy + side / 2.0,
+    ];
+    let placed = placed_tiles(args, tiles, zoom, Some(ext))?;
+    if placed.is_empty() {
+        return Ok(None);
+    }
+    let scale = ICP_CROP_PX / side;
+    let (mosaic, mb) = figures::mosaic(&placed, scale)?;
+    let crop_px = ICP_CROP_PX as u32;
+    let mut base = image::RgbImage::from_pixel(crop_px, crop_px, image::Rgb([119, 119, 119]));
+    image::imageops::replace(
+        &mut base,
+        &mosaic,
+        ((mb[0] - ext[0]) * scale).round() as i64,
+        ((mb[1] - ext[1]) * scale).round() as i64,
+    );
+    let splat = |which: usize| {
+        let mut pic = base.clone();
+        for (b, a, c) in &pts {
+            let q = if which == 0 { b } else { a };
+            let (x, y) = ((q[0] - ext[0]) * scale, (q[1] - ext[1]) * scale);
+            if x < 0.0 || y < 0.0 || x >= f64::from(crop_px) || y >= f64::from(crop_px) {
+                continue;
+            }
+            let m = pic.get_pixel_mut(x as u32, y as u32);
+            for (dst, src) in m.0.iter_mut().zip(c) {
+                *dst = (ICP_FRAME_ALPHA * f64::from(*src)
+                    + (1.0 - ICP_FRAME_ALPHA) * f64::from(*dst))
+                .round() as u8;
+            }
+        }
+        pic
+    };
+    let grid = figures::grid(
+        &[vec![
+            (base.clone(), Mark::Plain),
+            (splat(0), Mark::Wrong),
+            (splat(1), Mark::Positive),
+        ]],
+        [crop_px, crop_px],
+    )?;
+    let caption = format!(
+        "{} frame {}: the map (left), the frame's pixels placed through its depth with the pose before ICP (middle, {:.1} m off) and after ICP (right, {:.2} m off)",
+        run.label, samples[i].name, before[i], after[i]
+    );
+    Ok(Some(out.png(name, &grid, &caption)?))
+}
+
 /// The map picture under the trajectories: the coarsest zoom's tiles
 /// stitched, in the loc frame (`figures/map.png`).
 fn map_picture(
@@ -987,21 +1189,7 @@ fn map_picture(
     let Some(zoom) = tiles.tiles.iter().map(|t| t.zoom).min() else {
         return Ok(None);
     };
-    let dir = args.map.join(skyloc_features::data::SATELLITE_DIR);
-    let mut placed = Vec::new();
-    for t in tiles.tiles.iter().filter(|t| t.zoom == zoom) {
-        let a = tiles.loc_from_map(t.bounds[0]);
-        let b = tiles.loc_from_map(t.bounds[1]);
-        placed.push(PlacedTile {
-            image: figures::read_rgb(&dir.join(&t.name))?,
-            bounds: [
-                a[0].min(b[0]),
-                a[1].min(b[1]),
-                a[0].max(b[0]),
-                a[1].max(b[1]),
-            ],
-        });
-    }
+    let placed = placed_tiles(args, tiles, zoom, None)?;
     let span = placed.iter().map(|p| p.bounds).fold(
         [
             f64::INFINITY,
