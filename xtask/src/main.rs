@@ -185,60 +185,38 @@ fn demo(out: &Path) -> anyhow::Result<()> {
     // retrieve, regress, ICP against the DSM), day and night, evaluated
     // against the flight's ground truth; retrieval alone as the baseline
     // row; and the flight's noisy GNSS/IMU priors refined by ICP alone.
-    let mut reports = Vec::new();
-    for (name, extra) in [
-        ("poses-day.txt", &[][..]),
-        ("poses-night.txt", &["--variant", "night"][..]),
-        (
-            "poses-day-retrieval.txt",
-            &["--no-regression", "--no-icp"][..],
-        ),
-        (
-            "poses-night-retrieval.txt",
-            &["--variant", "night", "--no-regression", "--no-icp"][..],
-        ),
-        ("poses-prior-icp.txt", &["--from-prior"][..]),
-    ] {
-        let poses = out.join(name);
-        let poses_s = poses.to_string_lossy();
-        let mut args = vec![
-            "localize",
-            &flight_s,
-            "--map",
-            &dataset_s,
-            "--dsm-from",
-            &flight_s,
-            "-o",
-            &poses_s,
-        ];
-        args.extend(extra);
-        skyloc(&bin, &args)?;
-        reports.push(poses.with_extension("json"));
-    }
-    // One report with pictures over all of it.
-    let out_s = out.to_string_lossy();
-    let enhanced_s = enhanced.to_string_lossy();
-    let mut args = vec![
-        "report",
-        "-o",
-        &out_s,
-        "--flight",
+    let reports = localize_runs(
+        &bin,
+        &out,
         &flight_s,
-        "--map",
         &dataset_s,
-        "--enhanced",
-        &enhanced_s,
-        "--title",
-        "skyloc demo: procedural scene, day and night",
-    ];
-    let reports_s: Vec<String> = reports
-        .iter()
-        .map(|p| p.to_string_lossy().into_owned())
-        .collect();
-    for r in &reports_s {
-        args.extend(["--localize", r]);
-    }
-    skyloc(&bin, &args)?;
+        &["--dsm-from", &flight_s],
+        &[
+            ("poses-day.txt", &[]),
+            ("poses-night.txt", &["--variant", "night"]),
+            ("poses-day-retrieval.txt", &["--no-regression", "--no-icp"]),
+            (
+                "poses-night-retrieval.txt",
+                &["--variant", "night", "--no-regression", "--no-icp"],
+            ),
+            ("poses-prior-icp.txt", &["--from-prior"]),
+        ],
+    )?;
+    // One report with pictures over all of it.
+    let enhanced_s = enhanced.to_string_lossy();
+    report(
+        &bin,
+        &out,
+        &flight_s,
+        &dataset_s,
+        &[
+            "--enhanced",
+            &enhanced_s,
+            "--title",
+            "skyloc demo: procedural scene, day and night",
+        ],
+        &reports,
+    )?;
     let real = match shared_data().map(|d| d.join("brighton")) {
         Some(b) if b.is_dir() => Some(brighton(&bin, &b, &out.join("brighton"))?),
         _ => {
@@ -273,11 +251,7 @@ fn shared_data() -> Option<PathBuf> {
 fn brighton(bin: &Path, survey: &Path, out: &Path) -> anyhow::Result<PathBuf> {
     let flight = out.join("flight");
     let dataset = out.join("dataset");
-    let (flight_s, dataset_s, out_s) = (
-        flight.to_string_lossy(),
-        dataset.to_string_lossy(),
-        out.to_string_lossy(),
-    );
+    let (flight_s, dataset_s) = (flight.to_string_lossy(), dataset.to_string_lossy());
     skyloc(
         bin,
         &[
@@ -292,35 +266,72 @@ fn brighton(bin: &Path, survey: &Path, out: &Path) -> anyhow::Result<PathBuf> {
         bin,
         &["dataset", "build", &flight_s, "-o", &dataset_s, "--quiet"],
     )?;
+    let reports = localize_runs(
+        bin,
+        out,
+        &flight_s,
+        &dataset_s,
+        &[],
+        &[
+            ("poses-images.txt", &["--no-icp"]),
+            ("poses-retrieval.txt", &["--no-icp", "--no-regression"]),
+            ("poses-prior.txt", &["--no-icp", "--from-prior"]),
+        ],
+    )?;
+    report(
+        bin,
+        out,
+        &flight_s,
+        &dataset_s,
+        &[
+            "--title",
+            "skyloc on real data: Brighton Beach survey (18 DJI photos, ODM ortho and poses)",
+            // The shipped models never saw Brighton: every photo is held out.
+            "--all-queries",
+        ],
+        &reports,
+    )?;
+    Ok(out.join("report.html"))
+}
+
+/// `skyloc localize` of the flight against the dataset once per
+/// `(pose file, extra arguments)`, with `common` arguments for all;
+/// returns the JSON reports written beside the pose files.
+fn localize_runs(
+    bin: &Path,
+    out: &Path,
+    flight: &str,
+    dataset: &str,
+    common: &[&str],
+    runs: &[(&str, &[&str])],
+) -> anyhow::Result<Vec<String>> {
     let mut reports = Vec::new();
-    for (name, extra) in [
-        ("poses-images.txt", &["--no-icp"][..]),
-        ("poses-retrieval.txt", &["--no-icp", "--no-regression"][..]),
-        ("poses-prior.txt", &["--no-icp", "--from-prior"][..]),
-    ] {
+    for (name, extra) in runs {
         let poses = out.join(name);
         let poses_s = poses.to_string_lossy();
-        let mut args = vec!["localize", &flight_s, "--map", &dataset_s, "-o", &poses_s];
-        args.extend(extra);
+        let mut args = vec!["localize", flight, "--map", dataset, "-o", &poses_s];
+        args.extend(common);
+        args.extend(*extra);
         skyloc(bin, &args)?;
         reports.push(poses.with_extension("json").to_string_lossy().into_owned());
     }
-    let mut args = vec![
-        "report",
-        "-o",
-        &out_s,
-        "--flight",
-        &flight_s,
-        "--map",
-        &dataset_s,
-        "--title",
-        "skyloc on real data: Brighton Beach survey (18 DJI photos, ODM ortho and poses)",
-        // The shipped models never saw Brighton: every photo is held out.
-        "--all-queries",
-    ];
-    for r in &reports {
-        args.extend(["--localize", r]);
+    Ok(reports)
+}
+
+/// `skyloc report` into `out` over the localisation `reports`.
+fn report(
+    bin: &Path,
+    out: &Path,
+    flight: &str,
+    dataset: &str,
+    extra: &[&str],
+    reports: &[String],
+) -> anyhow::Result<()> {
+    let out_s = out.to_string_lossy();
+    let mut args = vec!["report", "-o", &out_s, "--flight", flight, "--map", dataset];
+    args.extend(extra);
+    for r in reports {
+        args.extend(["--localize", r.as_str()]);
     }
-    skyloc(bin, &args)?;
-    Ok(out.join("report.html"))
+    skyloc(bin, &args)
 }

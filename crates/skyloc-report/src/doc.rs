@@ -120,7 +120,8 @@ caption{caption-side:top;text-align:left;font-weight:bold;padding:4px 0}\
 figure{margin:0;max-width:100%}figure img{max-width:100%;border:1px solid #ddd}\
 figcaption{font-size:90%;color:#555;max-width:640px}";
 
-fn escape_html(s: &str) -> String {
+/// Escapes text for HTML and SVG (text and attribute values).
+pub(crate) fn escape_html(s: &str) -> String {
     s.replace('&', "&amp;")
         .replace('<', "&lt;")
         .replace('>', "&gt;")

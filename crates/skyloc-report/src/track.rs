@@ -6,6 +6,7 @@
 
 use std::fmt::Write as _;
 
+use crate::doc::escape_html as escape;
 use crate::{Error, Result};
 
 /// Width of the plotting area, SVG units.
@@ -60,13 +61,6 @@ pub struct TrackPlot {
     pub error_segments: Option<(usize, usize)>,
     /// The rectangle shown; default: the background's, else the tracks'.
     pub extent: Option<[f64; 4]>,
-}
-
-fn escape(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
 }
 
 impl TrackPlot {
