@@ -988,21 +988,11 @@ fn icp_section(ctx: &Ctx<'_>, runs: &[Run], gt: &[Pose], out: &mut Out) -> anyho
     Ok(())
 }
 
-/// `(RMSE, median)` of the finite values (NaN when none).
+/// `(RMSE, median)` of the finite values (NaN when none), by
+/// `skyloc_metrics::stats::error_stats`.
 fn finite_stats(v: &[f64]) -> (f64, f64) {
-    let mut f: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
-    if f.is_empty() {
-        return (f64::NAN, f64::NAN);
-    }
-    f.sort_by(f64::total_cmp);
-    let rmse = (f.iter().map(|x| x * x).sum::<f64>() / f.len() as f64).sqrt();
-    let m = f.len() / 2;
-    let median = if f.len() % 2 == 1 {
-        f[m]
-    } else {
-        0.5 * (f[m - 1] + f[m])
-    };
-    (rmse, median)
+    let f: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+    skyloc_metrics::stats::error_stats(&f).map_or((f64::NAN, f64::NAN), |s| (s.rmse, s.median))
 }
 
 /// The tiles of `zoom` (meeting `extent` when given) with their loc
