@@ -11,6 +11,8 @@ mod generate;
 mod localize;
 mod register;
 mod report;
+#[cfg(feature = "rerun")]
+mod report_rerun;
 mod retrieve;
 mod sim;
 mod train;

@@ -105,6 +105,15 @@ pub struct ReportArgs {
     /// Report title.
     #[arg(long, default_value = "skyloc report")]
     pub title: String,
+    /// Retrieval with a `skyloc train features` run folder (its
+    /// effivgg.onnx and config.json) instead of the shipped model.
+    #[arg(long, value_name = "DIR")]
+    pub features_run: Option<PathBuf>,
+    /// Also write a recording for the Rerun viewer (map cloud,
+    /// trajectories, cameras with their pictures, errors); needs skyloc
+    /// built with `--features rerun`.
+    #[arg(long, value_name = "RRD")]
+    pub rerun: Option<PathBuf>,
     /// Inference backend for the retrieval model: tract or onnxruntime.
     #[arg(long, default_value = "tract")]
     pub backend: String,
@@ -169,6 +178,11 @@ fn num(v: f64, digits: usize) -> String {
 
 /// Runs `skyloc report`.
 pub fn run(args: ReportArgs) -> anyhow::Result<()> {
+    if args.rerun.is_some() && !cfg!(feature = "rerun") {
+        return Err(bad(
+            "--rerun: this skyloc was built without the rerun feature (cargo build --release --features rerun)",
+        ));
+    }
     std::fs::create_dir_all(args.out.join(FIGURES))
         .with_context(|| format!("creating {}", args.out.display()))?;
     let (flight, samples) = load_flight(&args.flight).map_err(bad)?;
@@ -198,6 +212,20 @@ pub fn run(args: ReportArgs) -> anyhow::Result<()> {
     }
     if let Some(dir) = &args.enhanced {
         enhancement_section(&args, dir, &samples, &mut out)?;
+    }
+    #[cfg(feature = "rerun")]
+    if let Some(rrd) = &args.rerun {
+        let runs = args
+            .localize
+            .iter()
+            .map(|p| read_run(p, &samples).map(|r| (r.label, r.fine)))
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        let path = crate::report_rerun::write(rrd, &args.flight, &flight, &samples, &runs)?;
+        println!(
+            "rerun recording: {} (open with `rerun {}`)",
+            path.display(),
+            path.display()
+        );
     }
     let md = out.doc.to_markdown()?;
     let html = out.doc.to_html()?;
@@ -234,8 +262,17 @@ fn retrieval_section(
     out: &mut Out,
 ) -> anyhow::Result<()> {
     let opts = crate::enhance::infer_options(&args.backend, args.threads)?;
-    let model = skyloc_features::builtin::model(&opts)?;
-    let size = skyloc_features::builtin::input_size()?;
+    let (model, size, label) = match &args.features_run {
+        Some(dir) => {
+            let (m, s) = skyloc_features::train::load_run_model(dir, &opts).map_err(bad)?;
+            (m, s, "EffiVGG (--features-run, fused)")
+        }
+        None => (
+            skyloc_features::builtin::model(&opts)?,
+            skyloc_features::builtin::input_size()?,
+            "EffiVGG (shipped, fused)",
+        ),
+    };
     let norm = model
         .contract()
         .inputs
@@ -278,7 +315,7 @@ fn retrieval_section(
         )?;
         scored.push(Scored {
             setting,
-            method: "EffiVGG (shipped, fused)",
+            method: label,
             modality: "I->I",
             curve: true,
             metrics: r.all,
@@ -307,6 +344,7 @@ fn retrieval_section(
                 pairs_json: split.pairs_json.clone(),
                 queries: split.queries.clone(),
                 images,
+                paths,
             };
             let (qn, _) = embed_stack(&model, &night.images)?;
             let dir = eval_dir.join(format!("{tag}-{}", method.replace([' ', ','], "-")));

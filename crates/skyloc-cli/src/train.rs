@@ -103,6 +103,17 @@ pub struct TrainFeaturesArgs {
     /// No augmentation (ablation).
     #[arg(long)]
     pub no_augment: bool,
+    /// Probability that a training drone frame is replaced by a low-light
+    /// render of itself (0 = day frames only).
+    #[arg(long, default_value_t = 0.0)]
+    pub night: f64,
+    /// Share of those low-light frames passed through the shipped enhancer
+    /// first.
+    #[arg(long, default_value_t = 0.0)]
+    pub night_enhanced: f64,
+    /// Low-light renders per training frame.
+    #[arg(long, default_value_t = skyloc_features::night::DEFAULT_RENDERS)]
+    pub night_renders: usize,
     /// CPU threads (0 = all).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
@@ -194,6 +205,9 @@ pub fn run(cmd: TrainCommand) -> anyhow::Result<()> {
             }
             p.weighted = !a.plain;
             p.augment = !a.no_augment;
+            p.night.probability = a.night;
+            p.night.enhanced_share = a.night_enhanced;
+            p.night.renders = a.night_renders;
             if a.no_attention {
                 p.net.attention_stages = [false; skyloc_features::model::STAGES];
             }

@@ -526,6 +526,23 @@ fn skyloc_ok(args: &[&str]) {
     );
 }
 
+#[cfg(not(feature = "rerun"))]
+#[test]
+fn report_rerun_without_the_feature_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_skyloc"))
+        .args(["report", "-o"])
+        .arg(dir.path().join("r"))
+        .args(["--flight", "no-flight", "--map", "no-map", "--rerun"])
+        .arg(dir.path().join("out.rrd"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--features rerun"), "{err}");
+    assert!(!dir.path().join("r").exists());
+}
+
 #[test]
 fn report_of_a_small_flight_has_tables_figures_and_is_deterministic() {
     let dir = tempfile::tempdir().unwrap();

@@ -71,6 +71,8 @@ pub struct Split {
     pub queries: Vec<Query>,
     /// Their preprocessed images, same order.
     pub images: ImageStack,
+    /// Their image files, same order.
+    pub paths: Vec<PathBuf>,
 }
 
 /// A dataset in memory.
@@ -171,6 +173,7 @@ fn read_split(
         pairs_json: json.to_path_buf(),
         queries,
         images: load_stack(&paths, size, norm)?,
+        paths,
     })
 }
 
@@ -222,6 +225,7 @@ impl RetrievalData {
                 len: 0,
                 data: Vec::new(),
             },
+            paths: Vec::new(),
         };
         Ok(Self {
             root: root.to_path_buf(),

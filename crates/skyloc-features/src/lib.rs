@@ -7,6 +7,8 @@
 //! - [`loss`] (candle): weighted InfoNCE and CLDP.
 //! - [`data`]: a skyloc-dataset folder (drone frames, tiles, pair JSONs)
 //!   in memory.
+//! - [`night`]: low-light renders of drone frames (training augmentation
+//!   and night evaluation), optionally through the enhancer.
 //! - [`builtin`]: the shipped trained model.
 //! - [`train`]: the training run (`skyloc train features`), the export of
 //!   the fused and multi-branch models, and the retrieval evaluation.
@@ -20,6 +22,7 @@ pub mod data;
 pub mod error;
 pub mod loss;
 pub mod model;
+pub mod night;
 pub mod retrieve;
 pub mod sampler;
 pub mod train;

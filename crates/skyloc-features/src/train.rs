@@ -13,7 +13,11 @@
 //! Augmentations (seeded per step): the tile rotated by a random multiple
 //! of 90 degrees (drone headings are arbitrary), a horizontal flip shared
 //! by the drone frame and its tile, and a brightness jitter of the drone
-//! frame.
+//! frame. Optionally ([`NightAugment`]) a share of the drone frames is
+//! replaced by low-light renders of the same frame (the skyloc-sim sensor
+//! model with randomised parameters, see [`crate::night`]), some of them
+//! passed through the shipped enhancer first, so that the descriptor holds
+//! for night queries with and without the enhancer in front.
 //!
 //! After training the graph is re-parameterised ([`reparameterize`]) and
 //! both forms are exported: `effivgg.onnx` (deploy, fused) and
@@ -22,7 +26,9 @@
 //! model (tract), writes `.npy` descriptors and name lists, and scores them
 //! with [`skyloc_metrics::retrieval::evaluate_gta`] - the same code as
 //! `skyloc eval retrieval`. Baselines: the same network untrained, and raw
-//! pixels (a mean-free 16 x 16 thumbnail per image).
+//! pixels (a mean-free 16 x 16 thumbnail per image). Night rows: the same
+//! test queries rendered with the `night` sensor preset (the one of the
+//! flights' `night` variant), as captured and through the shipped enhancer.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -42,6 +48,7 @@ use skyloc_nn::{Graph, Tensor};
 use crate::data::{ImageStack, RetrievalData, Split};
 use crate::loss::{InfoNceParams, initial_log_scale, weighted_info_nce};
 use crate::model::{EffiVggParams, IMAGENET_MEAN, IMAGENET_STD, build_train, reparameterize};
+use crate::night::{NightAugment, Sensor, night_stack};
 use crate::sampler::{ExclusiveSampler, SamplerParams, TrainPair};
 use crate::{Error, Result};
 
@@ -77,6 +84,12 @@ pub const BRIGHTNESS_RANGE: [f64; 2] = [0.75, 1.25];
 pub const THUMB_CELLS: usize = 16;
 /// Images per inference call when embedding.
 pub const EMBED_BATCH: usize = 16;
+/// Seed of the night renders of the test queries.
+pub const NIGHT_EVAL_SEED: u64 = 0x006e_6967_6874;
+/// Result row: the trained model on night renders of the test queries.
+pub const NIGHT_ROW: &str = "EffiVGG trained, night queries";
+/// Result row: the same night renders through the shipped enhancer.
+pub const NIGHT_ENHANCED_ROW: &str = "EffiVGG trained, night queries + enhancer";
 
 /// Everything that defines a features training run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -94,6 +107,8 @@ pub struct TrainFeaturesParams {
     pub weighted: bool,
     /// Rotation / flip / brightness augmentation.
     pub augment: bool,
+    /// Low-light training frames (off by default).
+    pub night: NightAugment,
     /// Threads of the rayon pool the run executes in (data loading and
     /// candle's CPU kernels; 0 = all cores).
     pub threads: usize,
@@ -118,6 +133,7 @@ impl Default for TrainFeaturesParams {
             },
             weighted: true,
             augment: true,
+            night: NightAugment::default(),
             threads: 2,
         }
     }
@@ -163,7 +179,9 @@ pub struct TrainFeaturesReport {
     pub reparam_max_abs_diff: f32,
     /// Training pairs and queries, test queries, gallery tiles.
     pub counts: BTreeMap<String, usize>,
-    /// Cross-area test results: trained, untrained, raw pixels.
+    /// Cross-area test results: trained, untrained, raw pixels, and the
+    /// trained model on night queries ([`NIGHT_ROW`],
+    /// [`NIGHT_ENHANCED_ROW`]).
     pub results: Vec<RetrievalRow>,
 }
 
@@ -234,20 +252,88 @@ fn augment_into(dst: &mut [f32], src: &[f32], s: usize, aug: Aug, rotate: bool, 
     }
 }
 
-fn batch_tensor(stack: &ImageStack, ids: &[usize], augs: &[Aug], tile: bool) -> Result<CTensor> {
-    let (s, n) = (stack.size, stack.stride());
-    let mut data = vec![0.0f32; ids.len() * n];
-    for (k, (&i, &a)) in ids.iter().zip(augs).enumerate() {
-        augment_into(
-            &mut data[k * n..(k + 1) * n],
-            stack.image(i),
-            s,
-            a,
-            tile,
-            !tile,
-        );
+/// A batch `[len, 3, s, s]` of `images` (each `[3, s, s]`) with their
+/// augmentations; tiles are rotated, drone frames get the brightness jitter.
+fn batch_tensor(images: &[&[f32]], s: usize, augs: &[Aug], tile: bool) -> Result<CTensor> {
+    let n = 3 * s * s;
+    let mut data = vec![0.0f32; images.len() * n];
+    for (k, (img, &a)) in images.iter().zip(augs).enumerate() {
+        augment_into(&mut data[k * n..(k + 1) * n], img, s, a, tile, !tile);
     }
-    CTensor::from_vec(data, (ids.len(), 3, s, s), &Device::Cpu).map_err(Error::train)
+    CTensor::from_vec(data, (images.len(), 3, s, s), &Device::Cpu).map_err(Error::train)
+}
+
+/// The low-light renders of the training frames: raw, and (when the
+/// enhanced share is positive) the same renders through the enhancer.
+struct NightFrames {
+    raw: ImageStack,
+    enhanced: Option<ImageStack>,
+    renders: usize,
+}
+
+impl NightFrames {
+    fn load(
+        night: &NightAugment,
+        split: &Split,
+        norm: &skyloc_nn::Normalisation,
+    ) -> Result<Option<Self>> {
+        if !night.active() {
+            return Ok(None);
+        }
+        let size = split.images.size;
+        let render = |enh: Option<&skyloc_enhance::Enhancer>| {
+            night_stack(
+                &split.paths,
+                size,
+                norm,
+                night.renders,
+                night.seed,
+                Sensor::Random,
+                enh,
+            )
+        };
+        let raw = render(None)?;
+        let enhanced = if night.enhanced_share > 0.0 {
+            Some(render(Some(&builtin_enhancer()?))?)
+        } else {
+            None
+        };
+        Ok(Some(Self {
+            raw,
+            enhanced,
+            renders: night.renders,
+        }))
+    }
+
+    /// Draws the replacement of drone frame `q`: a render (raw or
+    /// enhanced), or `None` for the day frame.
+    fn draw<'a>(
+        &'a self,
+        night: &NightAugment,
+        q: usize,
+        rng: &mut SplitMix64,
+    ) -> Option<&'a [f32]> {
+        if rng.uniform() >= night.probability {
+            return None;
+        }
+        let k = q * self.renders + rng.below(self.renders);
+        match &self.enhanced {
+            Some(e) if rng.uniform() < night.enhanced_share => Some(e.image(k)),
+            _ => Some(self.raw.image(k)),
+        }
+    }
+}
+
+/// The shipped enhancer with its default settings (tract).
+fn builtin_enhancer() -> Result<skyloc_enhance::Enhancer> {
+    skyloc_enhance::Enhancer::builtin(
+        &InferOptions::default(),
+        skyloc_enhance::EnhanceParams::default(),
+    )
+    .map_err(|e| Error::Param {
+        name: "enhancer",
+        reason: e.to_string(),
+    })
 }
 
 /// The training pairs (one per positive tile) and semi-positive links.
@@ -434,6 +520,19 @@ pub fn evaluate_model(
     score(method, data, split, &q, &g, dim, dir)
 }
 
+/// The deploy model of a run folder and the input side of its
+/// `config.json`.
+pub fn load_run_model(run_dir: &Path, opts: &InferOptions) -> Result<(Model, usize)> {
+    let config_path = run_dir.join(CONFIG_FILE);
+    let text = std::fs::read_to_string(&config_path).map_err(|e| Error::io(&config_path, e))?;
+    let params: TrainFeaturesParams = serde_json::from_str(&text).map_err(|e| Error::Param {
+        name: "features run",
+        reason: format!("{}: {e}", config_path.display()),
+    })?;
+    let model = Model::load(&run_dir.join(DEPLOY_ONNX), opts)?;
+    Ok((model, params.size))
+}
+
 fn remove_log_scale(mut g: Graph) -> Graph {
     g.params.remove(LOG_SCALE_PARAM);
     g
@@ -493,7 +592,9 @@ fn run(
             name: "net",
             reason: "the contract has no normalisation".into(),
         })?;
+    params.night.validate()?;
     let data = RetrievalData::load(dataset, params.size, &norm)?;
+    let night = NightFrames::load(&params.night, &data.train, &norm)?;
     let (pairs, links, ious) = training_pairs(&data.train);
     if pairs.len() < 2 {
         return Err(Error::Param {
@@ -547,10 +648,23 @@ fn run(
                 }
             })
             .collect();
-        let drones: Vec<usize> = batch.iter().map(|&p| pairs[p].drone).collect();
-        let tiles: Vec<usize> = batch.iter().map(|&p| pairs[p].tile).collect();
-        let xd = batch_tensor(&data.train.images, &drones, &augs, false).map_err(nn)?;
-        let xt = batch_tensor(&data.tile_images, &tiles, &augs, true).map_err(nn)?;
+        let drones: Vec<&[f32]> = batch
+            .iter()
+            .map(|&p| {
+                let q = pairs[p].drone;
+                night
+                    .as_ref()
+                    .and_then(|n| n.draw(&params.night, q, rng))
+                    .unwrap_or_else(|| data.train.images.image(q))
+            })
+            .collect();
+        let tiles: Vec<&[f32]> = batch
+            .iter()
+            .map(|&p| data.tile_images.image(pairs[p].tile))
+            .collect();
+        let s = params.size;
+        let xd = batch_tensor(&drones, s, &augs, false).map_err(nn)?;
+        let xt = batch_tensor(&tiles, s, &augs, true).map_err(nn)?;
         let d = g.forward(&[xd], true)?.swap_remove(0);
         let t = g.forward(&[xt], true)?.swap_remove(0);
         let iou = if params.weighted {
@@ -588,6 +702,7 @@ fn run(
         params.size,
         params.weighted,
         params.augment,
+        &params.night,
     ))?;
     let report = train(
         &mut model,
@@ -658,6 +773,33 @@ fn run(
         dim,
         &eval_dir,
     )?);
+    // The trained model on night renders of the test queries, raw and
+    // enhanced (the gallery stays the day-time tiles).
+    let deploy_model = Model::load(&deploy_path, &InferOptions::default())?;
+    let (gallery, gdim) = embed_stack(&deploy_model, &data.tile_images)?;
+    let enhancer = builtin_enhancer()?;
+    for (method, enh) in [(NIGHT_ROW, None), (NIGHT_ENHANCED_ROW, Some(&enhancer))] {
+        let images = night_stack(
+            &data.test.paths,
+            params.size,
+            &norm,
+            1,
+            NIGHT_EVAL_SEED,
+            Sensor::Preset(skyloc_sim::degrade::LowLightParams::night()),
+            enh,
+        )?;
+        let (q, _) = embed_stack(&deploy_model, &images)?;
+        let split = Split {
+            images,
+            ..data.test.clone()
+        };
+        let dir = eval_dir.join(if enh.is_some() {
+            "night-enhanced"
+        } else {
+            "night"
+        });
+        results.push(score(method, &data, &split, &q, &gallery, gdim, &dir)?);
+    }
     let counts = BTreeMap::from([
         ("train_pairs".to_owned(), pairs.len()),
         ("train_queries".to_owned(), data.train.queries.len()),
@@ -741,6 +883,49 @@ mod tests {
         assert!(raw(out[0]) >= raw(src.data[0]) - 1e-6);
     }
 
+    #[test]
+    fn night_frames_replace_with_the_given_probability_and_share() {
+        let frames = NightFrames {
+            raw: stack(2, 6, 1),
+            enhanced: Some(stack(2, 6, 2)),
+            renders: 2,
+        };
+        let mut night = NightAugment {
+            probability: 0.0,
+            enhanced_share: 0.5,
+            ..NightAugment::default()
+        };
+        // Probability 0: never replaced (one draw per call).
+        let mut rng = SplitMix64::new(9);
+        assert!((0..100).all(|_| frames.draw(&night, 1, &mut rng).is_none()));
+        // Probability 1: always one of frame q's renders, raw or enhanced,
+        // in about the given share.
+        night.probability = 1.0;
+        let (mut enhanced, n) = (0, 2000);
+        for i in 0..n {
+            let q = i % 3;
+            let img = frames.draw(&night, q, &mut rng).unwrap();
+            let find = |s: &ImageStack| (0..s.len).find(|&k| s.image(k) == img);
+            match (find(&frames.raw), find(frames.enhanced.as_ref().unwrap())) {
+                (Some(k), None) => assert_eq!(k / 2, q),
+                (None, Some(k)) => {
+                    assert_eq!(k / 2, q);
+                    enhanced += 1;
+                }
+                other => panic!("{other:?}"),
+            }
+        }
+        let share = f64::from(enhanced) / n as f64;
+        assert!((share - 0.5).abs() < 0.05, "{share}");
+        // Without an enhanced stack every replacement is raw.
+        let raw_only = NightFrames {
+            enhanced: None,
+            ..frames
+        };
+        let img = raw_only.draw(&night, 0, &mut rng).unwrap();
+        assert!(img == raw_only.raw.image(0) || img == raw_only.raw.image(1));
+    }
+
     /// Gallery size of the planted test (the metrics need top-5 lists).
     const TINY_GALLERY: usize = 6;
 
@@ -772,6 +957,7 @@ mod tests {
             pairs_json: json,
             queries: vec![query("q0.png", 1), query("q1.png", 2)],
             images: empty(),
+            paths: Vec::new(),
         };
         RetrievalData {
             root: dir.to_path_buf(),

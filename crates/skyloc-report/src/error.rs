@@ -16,6 +16,14 @@ pub enum Error {
     /// An atomic write failed.
     #[error(transparent)]
     Core(#[from] skyloc_core::Error),
+    /// A Rerun recording could not be written.
+    #[error("{path}: {reason}")]
+    Rerun {
+        /// The `.rrd` file.
+        path: PathBuf,
+        /// What went wrong.
+        reason: String,
+    },
     /// A document or figure is malformed (a table row of the wrong width,
     /// an empty figure, a degenerate extent).
     #[error("{what}: {reason}")]

@@ -8,6 +8,8 @@
 //!   wrong), before/after rows, map mosaics from tiles.
 //! - [`track`]: an SVG plot of trajectories over a map picture, with error
 //!   segments between estimate and ground truth.
+//! - `rerun` (feature `rerun`): `.rrd` recordings for the Rerun viewer
+//!   (map cloud, trajectories, cameras with their pictures, errors).
 //!
 //! # Frames
 //!
@@ -20,6 +22,8 @@
 pub mod doc;
 pub mod error;
 pub mod figures;
+#[cfg(feature = "rerun")]
+pub mod rerun;
 pub mod track;
 
 pub use error::{Error, Result};
