@@ -1137,22 +1137,13 @@ fn icp_picture(
     if pts.is_empty() {
         return Ok(None);
     }
-    let mut e = [
-        f64::INFINITY,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::NEG_INFINITY,
-    ];
-    for (b, a, _) in &pts {
-        for q in [b, a] {
-            e = [
-                e[0].min(q[0]),
-                e[1].min(q[1]),
-                e[2].max(q[0]),
-                e[3].max(q[1]),
-            ];
-        }
-    }
+    let Some(e) = figures::union_extent(
+        pts.iter()
+            .flat_map(|(b, a, _)| [b, a])
+            .map(|q| [q[0], q[1], q[0], q[1]]),
+    ) else {
+        return Ok(None);
+    };
     let side = (e[2] - e[0]).max(e[3] - e[1]) * (1.0 + 2.0 * ICP_MARGIN);
     let (cx, cy) = (0.5 * (e[0] + e[2]), 0.5 * (e[1] + e[3]));
     let ext = [
@@ -1218,22 +1209,9 @@ fn map_picture(
         return Ok(None);
     };
     let placed = placed_tiles(args, tiles, zoom, None)?;
-    let span = placed.iter().map(|p| p.bounds).fold(
-        [
-            f64::INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::NEG_INFINITY,
-        ],
-        |e, b| {
-            [
-                e[0].min(b[0]),
-                e[1].min(b[1]),
-                e[2].max(b[2]),
-                e[3].max(b[3]),
-            ]
-        },
-    );
+    let Some(span) = figures::union_extent(placed.iter().map(|p| p.bounds)) else {
+        return Ok(None);
+    };
     let longest = (span[2] - span[0]).max(span[3] - span[1]);
     let (img, bounds) = figures::mosaic(&placed, MAP_PX / longest)?;
     figures::write_png(&img, &out.dir.join(FIGURES).join("map.png"))?;

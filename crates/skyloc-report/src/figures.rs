@@ -136,6 +136,22 @@ pub struct PlacedTile {
     pub bounds: [f64; 4],
 }
 
+/// The union of rectangles `[x0, y0, x1, y1]` (a point `p` is the
+/// rectangle `[p0, p1, p0, p1]`); `None` when there are none.
+pub fn union_extent(rects: impl IntoIterator<Item = [f64; 4]>) -> Option<[f64; 4]> {
+    rects.into_iter().fold(None, |acc, r| {
+        Some(match acc {
+            None => r,
+            Some(e) => [
+                e[0].min(r[0]),
+                e[1].min(r[1]),
+                e[2].max(r[2]),
+                e[3].max(r[3]),
+            ],
+        })
+    })
+}
+
 /// Pastes tiles into one picture covering their union, `px_per_unit`
 /// pixels per frame unit (later tiles over earlier ones). Returns the
 /// picture and the rectangle it covers.
@@ -146,27 +162,17 @@ pub fn mosaic(tiles: &[PlacedTile], px_per_unit: f64) -> Result<(RgbImage, [f64;
             "no tiles, or a non-positive scale",
         ));
     }
-    let mut ext = [
-        f64::INFINITY,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::NEG_INFINITY,
-    ];
-    for t in tiles {
-        let [x0, y0, x1, y1] = t.bounds;
-        if !(x0 < x1 && y0 < y1) {
-            return Err(Error::invalid(
-                "mosaic",
-                format!("empty tile bounds {:?}", t.bounds),
-            ));
-        }
-        ext = [
-            ext[0].min(x0),
-            ext[1].min(y0),
-            ext[2].max(x1),
-            ext[3].max(y1),
-        ];
+    if let Some(t) = tiles
+        .iter()
+        .find(|t| !(t.bounds[0] < t.bounds[2] && t.bounds[1] < t.bounds[3]))
+    {
+        return Err(Error::invalid(
+            "mosaic",
+            format!("empty tile bounds {:?}", t.bounds),
+        ));
     }
+    let ext = union_extent(tiles.iter().map(|t| t.bounds))
+        .ok_or_else(|| Error::invalid("mosaic", "no tiles"))?;
     let w = ((ext[2] - ext[0]) * px_per_unit).round().max(1.0) as u32;
     let h = ((ext[3] - ext[1]) * px_per_unit).round().max(1.0) as u32;
     const MAX_SIDE: u32 = 8192;
@@ -193,6 +199,19 @@ pub fn mosaic(tiles: &[PlacedTile], px_per_unit: f64) -> Result<(RgbImage, [f64;
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn union_extent_covers_every_rectangle() {
+        assert_eq!(union_extent([]), None);
+        assert_eq!(
+            union_extent([
+                [0.0, 1.0, 2.0, 3.0],
+                [-1.0, 2.0, 1.0, 5.0],
+                [4.0, 4.0, 4.0, 4.0]
+            ]),
+            Some([-1.0, 1.0, 4.0, 5.0])
+        );
+    }
 
     fn solid(w: u32, h: u32, c: [u8; 3]) -> RgbImage {
         RgbImage::from_pixel(w, h, Rgb(c))

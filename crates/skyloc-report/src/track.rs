@@ -69,22 +69,14 @@ impl TrackPlot {
             (Some(e), _) => *e,
             (None, Some(b)) => b.bounds,
             (None, None) => {
-                let mut e = [
-                    f64::INFINITY,
-                    f64::INFINITY,
-                    f64::NEG_INFINITY,
-                    f64::NEG_INFINITY,
-                ];
-                for p in self.tracks.iter().flat_map(|t| &t.points) {
-                    if p[0].is_finite() && p[1].is_finite() {
-                        e = [
-                            e[0].min(p[0]),
-                            e[1].min(p[1]),
-                            e[2].max(p[0]),
-                            e[3].max(p[1]),
-                        ];
-                    }
-                }
+                let e = crate::figures::union_extent(
+                    self.tracks
+                        .iter()
+                        .flat_map(|t| &t.points)
+                        .filter(|p| p[0].is_finite() && p[1].is_finite())
+                        .map(|p| [p[0], p[1], p[0], p[1]]),
+                )
+                .unwrap_or([f64::NAN; 4]);
                 // A margin of 5 % (at least one unit) around the points.
                 let pad = (0.05 * (e[2] - e[0]).max(e[3] - e[1])).max(1.0);
                 [e[0] - pad, e[1] - pad, e[2] + pad, e[3] + pad]
