@@ -34,6 +34,10 @@ enum Task {
         /// Output folder.
         #[arg(long, default_value = "target/skyloc/demo")]
         out: PathBuf,
+        /// Also write a Rerun recording (out/demo.rrd); builds skyloc with
+        /// the `rerun` feature.
+        #[arg(long)]
+        rerun: bool,
     },
     /// Build a dataset: from a simulated procedural flight (default), a
     /// flight folder (`--flight`) or an OpenDroneMap survey (`--odm`).
@@ -52,7 +56,7 @@ enum Task {
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
-        Task::Demo { out } => demo(&out),
+        Task::Demo { out, rerun } => demo(&out, rerun),
         Task::Bench(task) => bench::run(task),
         Task::BuildDataset(args) => dataset::run(&args).map(|_| ()),
         Task::Eval(args) => eval::run(args),
@@ -83,6 +87,11 @@ pub enum Profile {
 
 /// Build the `skyloc` binary and return its path.
 pub fn build_skyloc(profile: Profile) -> anyhow::Result<PathBuf> {
+    build_skyloc_with(profile, &[])
+}
+
+/// [`build_skyloc`] with extra cargo arguments (e.g. `--features`).
+pub fn build_skyloc_with(profile: Profile, extra: &[&str]) -> anyhow::Result<PathBuf> {
     let root = workspace_root();
     let args: &[&str] = match profile {
         // `--tests` turns on the dev-dependencies, whose features take part
@@ -101,6 +110,7 @@ pub fn build_skyloc(profile: Profile) -> anyhow::Result<PathBuf> {
     let status = Command::new(env!("CARGO"))
         .current_dir(&root)
         .args(args)
+        .args(extra)
         .status()
         .context("running cargo build")?;
     if !status.success() {
@@ -132,8 +142,12 @@ pub fn skyloc(bin: &Path, args: &[&str]) -> anyhow::Result<()> {
 /// Frames of the demo's simulated flight.
 const DEMO_FRAMES: &str = "40";
 
-fn demo(out: &Path) -> anyhow::Result<()> {
-    let bin = build_skyloc(Profile::Dev)?;
+fn demo(out: &Path, rerun: bool) -> anyhow::Result<()> {
+    let bin = if rerun {
+        build_skyloc_with(Profile::Dev, &["--features", "skyloc-cli/rerun"])?
+    } else {
+        build_skyloc(Profile::Dev)?
+    };
     let out = if out.is_absolute() {
         out.to_path_buf()
     } else {
@@ -216,9 +230,10 @@ fn demo(out: &Path) -> anyhow::Result<()> {
             "skyloc demo: procedural scene, day and night",
         ],
         &reports,
+        rerun,
     )?;
     let real = match shared_data().map(|d| d.join("brighton")) {
-        Some(b) if b.is_dir() => Some(brighton(&bin, &b, &out.join("brighton"))?),
+        Some(b) if b.is_dir() => Some(brighton(&bin, &b, &out.join("brighton"), rerun)?),
         _ => {
             eprintln!(
                 "skipping the real-data run: ../shared/data/brighton not found (set SKYLOC_SHARED_DATA to the folder holding brighton/)"
@@ -248,7 +263,7 @@ fn shared_data() -> Option<PathBuf> {
 /// their OpenDroneMap ortho, DSM and poses): import, dataset, retrieval,
 /// localisation from the images and from the EXIF prior, report. The
 /// photos have no depth, so ICP does not run. Returns the report path.
-fn brighton(bin: &Path, survey: &Path, out: &Path) -> anyhow::Result<PathBuf> {
+fn brighton(bin: &Path, survey: &Path, out: &Path, rerun: bool) -> anyhow::Result<PathBuf> {
     let flight = out.join("flight");
     let dataset = out.join("dataset");
     let (flight_s, dataset_s) = (flight.to_string_lossy(), dataset.to_string_lossy());
@@ -290,6 +305,7 @@ fn brighton(bin: &Path, survey: &Path, out: &Path) -> anyhow::Result<PathBuf> {
             "--all-queries",
         ],
         &reports,
+        rerun,
     )?;
     Ok(out.join("report.html"))
 }
@@ -326,10 +342,16 @@ fn report(
     dataset: &str,
     extra: &[&str],
     reports: &[String],
+    rerun: bool,
 ) -> anyhow::Result<()> {
     let out_s = out.to_string_lossy();
+    let rrd = out.join("report.rrd");
+    let rrd_s = rrd.to_string_lossy();
     let mut args = vec!["report", "-o", &out_s, "--flight", flight, "--map", dataset];
     args.extend(extra);
+    if rerun {
+        args.extend(["--rerun", &rrd_s]);
+    }
     for r in reports {
         args.extend(["--localize", r.as_str()]);
     }

@@ -19,6 +19,10 @@ pub const MAX_CLOUD_POINTS: usize = 500_000;
 pub const PICTURE_PX: u32 = 320;
 /// Radius of the map points, metres.
 const POINT_RADIUS_M: f32 = 0.3;
+/// Radius of the DSM points, metres.
+const DSM_POINT_RADIUS_M: f32 = 1.5;
+/// Colour of DSM cells outside every ortho raster.
+const NO_ORTHO: [u8; 3] = [128, 128, 128];
 /// Colour of the ground truth.
 const TRUTH: [u8; 3] = [40, 160, 40];
 /// Colours of the runs, in order (repeated).
@@ -31,6 +35,60 @@ const RUN_COLOURS: [[u8; 3]; 5] = [
 ];
 /// Largest 16-bit channel value (LAS / PLY colours) over the 8-bit one.
 const C16_PER_C8: u16 = 257;
+
+/// Points with optional per-point colours.
+type ColouredPoints = (Vec<[f64; 3]>, Option<Vec<[u8; 3]>>);
+
+/// The flight's DSM as points (the stride keeps at most
+/// [`MAX_CLOUD_POINTS`] cells), coloured by the ortho where it covers them.
+fn dsm_points(flight_dir: &Path, flight: &Flight) -> anyhow::Result<ColouredPoints> {
+    let files: Vec<PathBuf> = flight
+        .map
+        .dsm
+        .iter()
+        .map(|d| Flight::resolve(flight_dir, d))
+        .collect();
+    let mut cells = 0usize;
+    for f in &files {
+        let info = skyloc_core::raster::read_info(f)
+            .map_err(|e| crate::BadInput(format!("{}: {e}", f.display())))?;
+        cells += info.width * info.height;
+    }
+    // A stride in each direction: cells / stride^2 <= MAX_CLOUD_POINTS.
+    let stride = ((cells as f64 / MAX_CLOUD_POINTS as f64).sqrt().ceil() as usize).max(1);
+    let pos = skyloc_pose::localize::dsm_cloud(&files, stride)
+        .map_err(|e| crate::BadInput(e.to_string()))?;
+    let orthos = flight
+        .map
+        .ortho
+        .iter()
+        .map(|o| {
+            let f = Flight::resolve(flight_dir, o);
+            skyloc_core::raster::read_u8(&f)
+                .map_err(|e| crate::BadInput(format!("{}: {e}", f.display())))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    if orthos.is_empty() {
+        return Ok((pos, None));
+    }
+    let colours = pos
+        .iter()
+        .map(|p| {
+            orthos
+                .iter()
+                .find_map(|o| {
+                    let [c, r] = o.map_to_pixel(p[0], p[1])?;
+                    if c < 0.0 || r < 0.0 || o.bands < 3 {
+                        return None;
+                    }
+                    let px = |b| o.get(c.floor() as usize, r.floor() as usize, b);
+                    Some([px(0)?, px(1)?, px(2)?])
+                })
+                .unwrap_or(NO_ORTHO)
+        })
+        .collect();
+    Ok((pos, Some(colours)))
+}
 
 fn entity(label: &str) -> String {
     label
@@ -61,7 +119,7 @@ pub fn write(
     let rec = Recording::create(path, "skyloc", origin)?;
     if let Some(cloud) = &flight.map.cloud {
         let file = Flight::resolve(flight_dir, cloud);
-        let pc = skyloc_core::pointcloud::io::read(&file)
+        let pc = skyloc_core::pointcloud::read(&file)
             .map_err(|e| crate::BadInput(format!("{}: {e}", file.display())))?;
         let stride = pc.positions.len().div_ceil(MAX_CLOUD_POINTS).max(1);
         let pos: Vec<[f64; 3]> = pc.positions.iter().step_by(stride).copied().collect();
@@ -77,6 +135,10 @@ pub fn write(
             pc.positions.len()
         );
         rec.points("map/cloud", &pos, colours.as_deref(), POINT_RADIUS_M)?;
+    } else if !flight.map.dsm.is_empty() {
+        let (pos, colours) = dsm_points(flight_dir, flight)?;
+        eprintln!("rerun: map surface, {} DSM cells", pos.len());
+        rec.points("map/dsm", &pos, colours.as_deref(), DSM_POINT_RADIUS_M)?;
     }
     let centres = |poses: &mut dyn Iterator<Item = Option<Pose>>| -> Vec<Option<[f64; 3]>> {
         poses.map(|p| p.map(|p| p.camera_center())).collect()

@@ -76,9 +76,12 @@ fn rr_error(path: &Path, e: impl std::fmt::Display) -> Error {
 }
 
 impl Recording {
-    /// Starts a recording of application `app` at `path`; world positions
-    /// are logged relative to `origin`.
-    pub fn create(path: &Path, app: &str, origin: [f64; 3]) -> Result<Self> {
+    /// Starts a recording of application `app` (a non-empty constant) at
+    /// `path`; world positions are logged relative to `origin`.
+    pub fn create(path: &Path, app: &'static str, origin: [f64; 3]) -> Result<Self> {
+        if app.is_empty() {
+            return Err(Error::invalid("rerun application id", "empty"));
+        }
         if origin.iter().any(|v| !v.is_finite()) {
             return Err(Error::invalid(
                 "rerun origin",
@@ -306,5 +309,6 @@ mod tests {
         assert_eq!(&bytes[..4], b"RRF2");
         assert!(!dir.path().join("out.rrd.part").exists());
         assert!(Recording::create(&path, "x", [f64::NAN, 0.0, 0.0]).is_err());
+        assert!(Recording::create(&path, "", [0.0; 3]).is_err());
     }
 }
