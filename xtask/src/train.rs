@@ -7,8 +7,9 @@
 //!
 //! Measured on the 2-core VM: `cargo xtask train enhance` rebuilt the
 //! shipped `enhance.onnx` byte for byte (release build 15 min, training
-//! 201 s). Features take about 20 min (simulation and dataset build
-//! included), pose about an hour.
+//! 201 s); `cargo xtask train features` rebuilt the shipped `effivgg.onnx`
+//! byte for byte (about 16 min: simulation, dataset build, 588 s of
+//! training). Pose takes about an hour.
 
 use std::path::{Path, PathBuf};
 
