@@ -9,7 +9,8 @@
 //! shipped `enhance.onnx` byte for byte (release build 15 min, training
 //! 201 s); `cargo xtask train features` rebuilt the shipped `effivgg.onnx`
 //! byte for byte (about 16 min: simulation, dataset build, 588 s of
-//! training). Pose takes about an hour.
+//! training). Pose takes about an hour, plus 7 min for the rendered-view
+//! database (12,800 frames rendered, then embedded).
 
 use std::path::{Path, PathBuf};
 
@@ -72,7 +73,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         results.push((
             "enhance",
             run.join("enhance.onnx"),
-            "skyloc-enhance/model/enhance.onnx",
+            "skyloc-enhance/model/enhance.onnx".to_owned(),
         ));
     }
     if all || args.which == Which::Features {
@@ -118,7 +119,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         results.push((
             "features",
             run.join("effivgg.onnx"),
-            "skyloc-features/model/effivgg.onnx",
+            "skyloc-features/model/effivgg.onnx".to_owned(),
         ));
     }
     if all || args.which == Which::Pose {
@@ -171,12 +172,54 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
                 &threads,
             ],
         )?;
-        results.push(("pose", run.join("pose.onnx"), "skyloc-pose/model/pose.onnx"));
+        results.push((
+            "pose",
+            run.join("pose.onnx"),
+            "skyloc-pose/model/pose.onnx".to_owned(),
+        ));
+        // The rendered-view database shipped beside it (docs/POSE.md).
+        let views_flight = dir.join("views-flight");
+        let views = dir.join("views");
+        let vf = views_flight.to_string_lossy();
+        skyloc(
+            &bin,
+            &[
+                "sim",
+                "flight",
+                "-o",
+                &vf,
+                "--frames",
+                "12800",
+                "--flight-seed",
+                "24",
+                "--size-px",
+                "128",
+                "96",
+            ],
+        )?;
+        skyloc(
+            &bin,
+            &[
+                "train",
+                "views",
+                "--flight",
+                &vf,
+                "-o",
+                &views.to_string_lossy(),
+            ],
+        )?;
+        for f in ["views.npy", "views.json"] {
+            results.push((
+                "pose views",
+                views.join(f),
+                format!("skyloc-pose/model/{f}"),
+            ));
+        }
     }
-    println!("| model | new ONNX | same bytes as the shipped one |");
+    println!("| model | new file | same bytes as the shipped one |");
     println!("|---|---|---|");
     for (name, new, shipped) in results {
-        let shipped = workspace_root().join("crates").join(shipped);
+        let shipped = workspace_root().join("crates").join(&shipped);
         println!(
             "| {name} | {} | {} |",
             new.display(),

@@ -18,6 +18,7 @@ use skyloc_pose::localize::{
     dsm_cloud,
 };
 use skyloc_pose::regress::PoseRegressor;
+use skyloc_pose::views::ViewIndex;
 
 use crate::BadInput;
 
@@ -56,6 +57,14 @@ pub struct LocalizeArgs {
     /// No retrieval.
     #[arg(long)]
     pub no_retrieval: bool,
+    /// Rendered-view database (views.json + views.npy, `skyloc train
+    /// views`; default: the one beside `--model`, else the shipped one).
+    #[arg(long)]
+    pub views: Option<PathBuf>,
+    /// No rendered-view database: the position comes from the regression
+    /// (moved into the nearest retrieved tile) or the best tile.
+    #[arg(long)]
+    pub no_views: bool,
     /// No regression (the retrieval-only baseline).
     #[arg(long)]
     pub no_regression: bool,
@@ -69,6 +78,15 @@ pub struct LocalizeArgs {
     /// Keep the regressed position even outside every retrieved tile.
     #[arg(long)]
     pub no_snap: bool,
+    /// Headings ICP tries from an image-based start (1: the coarse one).
+    #[arg(long, default_value_t = skyloc_pose::localize::IcpRefineParams::default().yaw_hypotheses)]
+    pub icp_headings: usize,
+    /// ICP correspondence distances of the coarse-to-fine passes, metres.
+    #[arg(long, value_delimiter = ',')]
+    pub icp_distances: Option<Vec<f64>>,
+    /// Largest camera move ICP may make (its trust region), metres.
+    #[arg(long)]
+    pub icp_max_correction: Option<f64>,
     /// Altitude of the retrieval-only pose, metres (map frame z).
     #[arg(long)]
     pub altitude: Option<f64>,
@@ -170,6 +188,7 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
     );
     let map = MapIndex::build(&args.map, &features, size, cloud.as_deref())
         .map_err(|e| BadInput(e.to_string()))?;
+    let views = load_views(&args, size, &map)?;
     let enhancer = Enhancer::builtin(
         &opts,
         EnhanceParams {
@@ -184,11 +203,13 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
             EnhanceMode::Auto
         },
         retrieval: !args.no_retrieval,
+        views: !args.no_views,
         regression: !args.no_regression,
         snap_to_tile: !args.no_snap,
         coarse_from_prior: args.from_prior,
         icp: !args.no_icp,
         retrieval_altitude_m: args.altitude,
+        icp_params: icp_params(&args)?,
         ..LocalizeParams::default()
     };
     let loc = Localizer {
@@ -197,6 +218,7 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
         features: Some((&features, size)),
         enhancer: Some(&enhancer),
         map: &map,
+        views: views.as_ref(),
     };
     let mut lines = String::new();
     let mut report = Vec::new();
@@ -241,9 +263,13 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
             "tile_score": r.tile.as_ref().map(|t| t.1),
             "pose": r.pose.as_ref().map(PoseRecord::from_pose),
             "coarse": r.coarse.as_ref().map(PoseRecord::from_pose),
+            "view": r.view.as_ref().map(|v| json!({
+                "best": v.best, "score": v.score, "support": v.support, "center": v.center,
+            })),
             "icp": r.icp.as_ref().map(|s| json!({
                 "fitness": s.fitness, "rmse_m": s.rmse_m, "iterations": s.iterations,
                 "points": s.points, "correction_m": s.correction_m, "accepted": s.accepted, "seconds": s.seconds,
+                "yaw_offset_deg": s.yaw_offset_deg, "hypotheses": s.hypotheses,
             })),
             "ms_without_icp": r.ms_without_icp,
         }));
@@ -263,7 +289,7 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
     });
     if let Some(gt) = &input.gt {
         let cond = args.variant.clone().unwrap_or_else(|| "day".into());
-        let row = evaluate(&method_name(&args), &cond, gt, &estimates)?;
+        let row = evaluate(&method_name(&args, views.is_some()), &cond, gt, &estimates)?;
         println!("{}", markdown(std::slice::from_ref(&row)));
         summary["evaluation"] = serde_json::to_value(&row)?;
     }
@@ -284,7 +310,106 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn method_name(a: &LocalizeArgs) -> String {
+fn icp_params(args: &LocalizeArgs) -> anyhow::Result<skyloc_pose::localize::IcpRefineParams> {
+    let mut p = skyloc_pose::localize::IcpRefineParams {
+        yaw_hypotheses: args.icp_headings,
+        ..Default::default()
+    };
+    if let Some(d) = &args.icp_distances {
+        if d.is_empty() || d.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+            return Err(BadInput(format!(
+                "--icp-distances: need positive distances, got {d:?}"
+            ))
+            .into());
+        }
+        p.max_distances.clone_from(d);
+    }
+    if let Some(m) = args.icp_max_correction {
+        if !(m.is_finite() && m > 0.0) {
+            return Err(BadInput(format!(
+                "--icp-max-correction: need a positive distance, got {m}"
+            ))
+            .into());
+        }
+        p.max_correction_m = m;
+    }
+    if p.yaw_hypotheses == 0 {
+        return Err(BadInput("--icp-headings: need at least 1".into()).into());
+    }
+    Ok(p)
+}
+
+/// Share of a view database's camera centres that must lie on the map
+/// (within the map margin of a tile) for it to be that map's database.
+const VIEWS_ON_MAP_SHARE: f64 = 0.5;
+
+/// The view database the run uses: `--views`, else one beside `--model`,
+/// else (shipped model) the shipped one; checked against the EffiVGG in use
+/// and against the map (a database of another place is refused, or, for
+/// the shipped one, left out with a note).
+fn load_views(
+    args: &LocalizeArgs,
+    size: usize,
+    map: &MapIndex,
+) -> anyhow::Result<Option<ViewIndex>> {
+    if args.no_views || args.from_prior {
+        return Ok(None);
+    }
+    let (v, origin) = match (&args.views, &args.model) {
+        (Some(d), _) => (
+            ViewIndex::read(d).map_err(|e| BadInput(e.to_string()))?,
+            d.display().to_string(),
+        ),
+        (None, Some(m)) => {
+            let dir = m.parent().unwrap_or(std::path::Path::new("."));
+            if !dir.join(skyloc_pose::views::VIEWS_JSON).exists() {
+                eprintln!(
+                    "no rendered-view database beside {} (views.json): positions come from the regression",
+                    m.display()
+                );
+                return Ok(None);
+            }
+            (
+                ViewIndex::read(dir).map_err(|e| BadInput(e.to_string()))?,
+                dir.display().to_string(),
+            )
+        }
+        (None, None) => (
+            skyloc_pose::builtin::views()?,
+            skyloc_pose::builtin::VIEWS_NAME.to_owned(),
+        ),
+    };
+    v.check_model(skyloc_features::builtin::MODEL, size, &origin)
+        .map_err(|e| BadInput(e.to_string()))?;
+    let margin = LocalizeParams::default().map_margin_m;
+    let on_map = v
+        .poses
+        .iter()
+        .filter(|p| {
+            let c = p.camera_center();
+            map.covers([c[0], c[1]], margin)
+        })
+        .count() as f64
+        / v.len() as f64;
+    if on_map < VIEWS_ON_MAP_SHARE {
+        let what = format!(
+            "{origin}: only {:.0} % of the rendered views lie on the map {}",
+            on_map * 100.0,
+            args.map.display()
+        );
+        if args.views.is_some() || args.model.is_some() {
+            return Err(BadInput(format!("{what}: views of another place")).into());
+        }
+        eprintln!(
+            "{what} (the shipped views are of the built-in map): positions come from the regression"
+        );
+        return Ok(None);
+    }
+    eprintln!("views: {origin} ({} rendered views)", v.len());
+    Ok(Some(v))
+}
+
+fn method_name(a: &LocalizeArgs, views: bool) -> String {
     if a.from_prior {
         return if a.no_icp { "prior" } else { "prior + ICP" }.into();
     }
@@ -295,8 +420,11 @@ fn method_name(a: &LocalizeArgs) -> String {
     if !a.no_retrieval {
         parts.push("retrieval");
     }
+    if views {
+        parts.push("views");
+    }
     if !a.no_regression {
-        parts.push(if a.no_snap || a.no_retrieval {
+        parts.push(if views || a.no_snap || a.no_retrieval {
             "regression"
         } else {
             "regression in tile"

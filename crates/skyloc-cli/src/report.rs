@@ -943,7 +943,11 @@ fn localisation_section(
 fn short_label(row: &PoseRow) -> String {
     let m = row
         .method
-        .replace("enhance + retrieval + regression in tile", "full")
+        .replace("enhance + retrieval + views + regression", "full")
+        .replace(
+            "enhance + retrieval + regression in tile",
+            "full (no views)",
+        )
         .replace("enhance + retrieval", "retrieval");
     format!("{m}, {}", row.condition)
 }

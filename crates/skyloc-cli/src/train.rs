@@ -21,6 +21,24 @@ pub enum TrainCommand {
     Features(TrainFeaturesArgs),
     /// Train the pose head (on the shipped EffiVGG) on rendered flights.
     Pose(TrainPoseArgs),
+    /// Build the rendered-view database of a map: the shipped EffiVGG's
+    /// descriptor of every frame of the flights, with its pose (views.npy +
+    /// views.json; nothing is learned, the views are looked up).
+    Views(TrainViewsArgs),
+}
+
+/// Arguments of `skyloc train views`.
+#[derive(Debug, Args)]
+pub struct TrainViewsArgs {
+    /// Flight folder(s) rendered over the map (`skyloc sim flight`).
+    #[arg(long = "flight", required = true)]
+    pub flights: Vec<PathBuf>,
+    /// Output folder (views.npy, views.json), e.g. the pose model's folder.
+    #[arg(short, long)]
+    pub out: PathBuf,
+    /// Inference threads (0 = engine default).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
 }
 
 /// Arguments of `skyloc train pose`.
@@ -53,15 +71,15 @@ pub struct TrainPoseArgs {
     /// No channel attention (ablation).
     #[arg(long)]
     pub no_attention: bool,
-    /// No night renderings among the training views.
+    /// Night renderings among the training views (every other view).
     #[arg(long)]
-    pub no_night: bool,
+    pub night: bool,
     /// Average the head's feature maps over the grid (no flattened layout).
     #[arg(long)]
     pub global_pool: bool,
-    /// No 180-degree pose augmentation.
+    /// The 180-degree pose augmentation.
     #[arg(long)]
-    pub no_half_turn: bool,
+    pub half_turn: bool,
     /// Hidden units of each head's fully connected layer.
     #[arg(long)]
     pub hidden: Option<usize>,
@@ -225,6 +243,7 @@ pub fn run(cmd: TrainCommand) -> anyhow::Result<()> {
                 report.reparam_max_abs_diff
             );
         }
+        TrainCommand::Views(a) => views(&a)?,
         TrainCommand::Pose(a) => {
             let mut p = TrainPoseParams::default();
             if let Some(s) = a.steps {
@@ -244,8 +263,8 @@ pub fn run(cmd: TrainCommand) -> anyhow::Result<()> {
                 p.consistency_weight = c;
             }
             p.head.attention = !a.no_attention;
-            p.variants = !a.no_night;
-            p.half_turn = !a.no_half_turn;
+            p.variants = a.night;
+            p.half_turn = a.half_turn;
             p.head.global_pool = a.global_pool;
             if let Some(h) = a.hidden {
                 p.head.hidden = h;
@@ -267,5 +286,31 @@ pub fn run(cmd: TrainCommand) -> anyhow::Result<()> {
             );
         }
     }
+    Ok(())
+}
+
+fn views(a: &TrainViewsArgs) -> anyhow::Result<()> {
+    let opts = crate::enhance::infer_options("tract", a.threads)?;
+    let features = skyloc_features::builtin::model(&opts)?;
+    let size = skyloc_features::builtin::input_size()?;
+    let mut progress = |done: usize, total: usize| {
+        eprintln!("embedded {done}/{total} views");
+    };
+    let v = skyloc_pose::views::ViewIndex::build(
+        &a.flights,
+        &features,
+        skyloc_features::builtin::MODEL,
+        size,
+        &mut progress,
+    )
+    .map_err(|e| crate::BadInput(e.to_string()))?;
+    v.write(&a.out)?;
+    println!(
+        "wrote {} and {} ({} views, {}-D f16 descriptors)",
+        a.out.join(skyloc_pose::views::VIEWS_NPY).display(),
+        a.out.join(skyloc_pose::views::VIEWS_JSON).display(),
+        v.len(),
+        v.meta.dim
+    );
     Ok(())
 }

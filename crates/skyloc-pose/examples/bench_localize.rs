@@ -6,8 +6,8 @@
 //! `cargo run -p skyloc-pose --example bench_localize [--features
 //! onnxruntime] -- [FRAMES]`. The frame is a 512 x 384 synthetic image
 //! (dark, so the enhancer runs: the worst case) with a depth image of a
-//! wavy terrain; the map has 1,344 tiles (the built-in map's count) and a
-//! 250,000-point terrain cloud. The dev profile builds the models' engines
+//! wavy terrain; the map has 1,344 tiles (the built-in map's count), the
+//! shipped rendered-view database and a 250,000-point terrain cloud. The dev profile builds the models' engines
 //! and this crate at opt-level 3.
 
 use std::time::Instant;
@@ -113,11 +113,15 @@ fn main() -> Result<()> {
         intrinsics: Some(k),
         prior: Some(pose),
     };
+    let views = skyloc_pose::builtin::views()?;
     let mut backends = vec![BackendKind::Tract];
     if cfg!(feature = "onnxruntime") {
         backends.push(BackendKind::OnnxRuntime);
     }
-    println!("{frames} frames of {WIDTH}x{HEIGHT}, {TILES} tiles");
+    println!(
+        "{frames} frames of {WIDTH}x{HEIGHT}, {TILES} tiles, {} rendered views",
+        views.len()
+    );
     println!("| backend | threads | enhance + retrieve + regress ms/frame | ICP ms/frame |");
     println!("|---|---|---|---|");
     for b in backends {
@@ -162,6 +166,7 @@ fn main() -> Result<()> {
                         features: Some((&features, size)),
                         enhancer: Some(&enhancer),
                         map: &map,
+                        views: Some(&views),
                     }
                     .localize(&frame)
                 };

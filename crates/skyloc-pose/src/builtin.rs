@@ -8,6 +8,7 @@ use skyloc_nn::infer::InferOptions;
 
 use crate::regress::PoseRegressor;
 use crate::train::TrainPoseReport;
+use crate::views::ViewIndex;
 use crate::{Error, Result};
 
 /// The shipped model (ONNX: the shipped EffiVGG backbone + the pose head).
@@ -18,10 +19,22 @@ pub const CONFIG: &str = include_str!("../model/config.json");
 pub const METRICS: &str = include_str!("../model/metrics.json");
 /// Name of the shipped model in messages.
 pub const NAME: &str = "builtin:pose.onnx";
+/// The shipped rendered-view database of the same map
+/// (`skyloc train views`): descriptors.
+pub const VIEWS_NPY: &[u8] = include_bytes!("../model/views.npy");
+/// Its poses and provenance.
+pub const VIEWS_JSON: &[u8] = include_bytes!("../model/views.json");
+/// Name of the shipped view database in messages.
+pub const VIEWS_NAME: &str = "builtin:views";
 
 /// Loads the shipped model.
 pub fn regressor(opts: &InferOptions) -> Result<PoseRegressor> {
     PoseRegressor::from_bytes(MODEL, NAME, opts)
+}
+
+/// Loads the shipped view database.
+pub fn views() -> Result<ViewIndex> {
+    ViewIndex::from_parts(VIEWS_JSON, VIEWS_NPY, std::path::Path::new(VIEWS_NAME))
 }
 
 /// The shipped training report.
@@ -61,6 +74,15 @@ mod tests {
         assert!(train.rmse_m <= day.rmse_m, "{train:?} {day:?}");
         assert!(train.median_m < 100.0, "{train:?}");
         // Produced by `skyloc train pose` with its defaults (threads aside).
+        // The shipped views were embedded by the shipped EffiVGG.
+        let v = views().unwrap();
+        v.check_model(
+            skyloc_features::builtin::MODEL,
+            skyloc_features::builtin::input_size().unwrap(),
+            VIEWS_NAME,
+        )
+        .unwrap();
+        assert!(v.len() >= 1000, "{}", v.len());
         let shipped: crate::train::TrainPoseParams = serde_json::from_str(CONFIG).unwrap();
         assert_eq!(
             shipped,

@@ -11,6 +11,7 @@
 //! - [`regress`]: running a deployed model.
 //! - [`localize`]: the per-frame pipeline with its failure reasons.
 //! - [`eval`]: RMSE / max / std tables and 6-DoF threshold accuracy.
+//! - [`views`]: the rendered-view database and its position estimate.
 //! - [`builtin`]: the shipped model.
 //!
 //! # Frames
@@ -32,5 +33,6 @@ pub mod localize;
 pub mod model;
 pub mod regress;
 pub mod train;
+pub mod views;
 
 pub use error::{Error, Result};

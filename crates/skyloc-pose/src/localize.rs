@@ -4,11 +4,18 @@
 //!    own luminance gate decides ([`EnhanceMode::Auto`]).
 //! 2. **Retrieve** (skyloc-features): the frame's EffiVGG descriptor
 //!    against the map's satellite tiles; the top `top_k` tiles.
-//! 3. **Regress** (this crate): the camera pose from the pose network. With
-//!    regression off, the pose is the retrieval-only baseline: the best
-//!    tile's centre at `retrieval_altitude_m` (default: the mean training
-//!    altitude of the pose model), looking straight down, heading north.
-//! 4. **Refine** (skyloc-icp): the frame's depth back-projected with the
+//! 3. **Views** ([`crate::views`]): with a database of rendered views of
+//!    the map, the frame's position is the weighted mode of its most
+//!    similar views' camera centres (the same descriptor as step 2).
+//! 4. **Regress** (this crate): the camera pose from the pose network. With
+//!    views, the network gives the rotation, the views the position;
+//!    without views, the regressed position is moved
+//!    into the nearest retrieved tile (`snap_to_tile`). With regression
+//!    off, the pose is the views' estimate (the rotation of the best view),
+//!    or without views the retrieval-only baseline: the best tile's centre
+//!    at `retrieval_altitude_m` (default: the mean training altitude of the
+//!    pose model), looking straight down, heading north.
+//! 5. **Refine** (skyloc-icp): the frame's depth back-projected with the
 //!    regressed pose, registered point-to-plane to the map cloud,
 //!    coarse to fine over `icp.max_distances`; kept when the final fitness
 //!    reaches `icp.min_fitness`.
@@ -42,6 +49,7 @@ use skyloc_nn::{Normalisation, Tensor};
 
 use crate::data::Rgb;
 use crate::regress::PoseRegressor;
+use crate::views::{ViewEstimate, ViewIndex, ViewParams};
 use crate::{Error, Result};
 
 /// The world-to-camera rotation of a nadir camera with image up = north:
@@ -82,16 +90,25 @@ pub struct IcpRefineParams {
     /// terrain from a far-off start slides into a wrong minimum with a good
     /// fitness, so a larger jump is rejected (a trust region).
     pub max_correction_m: f64,
+    /// Headings tried from an image-based start (1: only the coarse one):
+    /// the coarse rotation turned about the vertical through the camera by
+    /// `360 / n` degree steps, each refined, the best accepted fitness
+    /// kept. The network's viewing direction is close (median 4 degrees on
+    /// the held-out flight) but its heading is not (median 31 degrees),
+    /// and ICP does not recover a heading that far off. A start from a
+    /// prior pose uses only its own heading.
+    pub yaw_hypotheses: usize,
 }
 
 impl Default for IcpRefineParams {
     fn default() -> Self {
         Self {
             stride: 8,
-            max_distances: vec![30.0, 10.0, 3.0],
+            max_distances: vec![60.0, 30.0, 10.0, 3.0],
             iterations: 30,
             min_fitness: 0.5,
-            max_correction_m: 40.0,
+            max_correction_m: 100.0,
+            yaw_hypotheses: 12,
         }
     }
 }
@@ -104,6 +121,8 @@ pub struct LocalizeParams {
     pub enhance: EnhanceMode,
     /// Retrieval (confidence; the pose itself when regression is off).
     pub retrieval: bool,
+    /// The rendered-view database (when the pipeline has one).
+    pub views: bool,
     /// Pose regression.
     pub regression: bool,
     /// Coarse to fine: with retrieval and regression both on, the
@@ -125,6 +144,8 @@ pub struct LocalizeParams {
     pub map_margin_m: f64,
     /// ICP settings.
     pub icp_params: IcpRefineParams,
+    /// The views' estimate.
+    pub view_params: ViewParams,
 }
 
 impl Default for LocalizeParams {
@@ -132,6 +153,7 @@ impl Default for LocalizeParams {
         Self {
             enhance: EnhanceMode::Auto,
             retrieval: true,
+            views: true,
             regression: true,
             snap_to_tile: true,
             icp: true,
@@ -140,6 +162,7 @@ impl Default for LocalizeParams {
             retrieval_altitude_m: None,
             map_margin_m: 100.0,
             icp_params: IcpRefineParams::default(),
+            view_params: ViewParams::default(),
         }
     }
 }
@@ -343,6 +366,10 @@ pub struct IcpSummary {
     pub correction_m: f64,
     /// Accepted (fitness high enough, correction small enough).
     pub accepted: bool,
+    /// Heading offset of the kept start from the coarse pose, degrees.
+    pub yaw_offset_deg: f64,
+    /// Starts refined.
+    pub hypotheses: usize,
     /// Seconds.
     pub seconds: f64,
 }
@@ -364,6 +391,8 @@ pub struct FrameResult {
     pub tile: Option<(String, f32)>,
     /// The pose before ICP.
     pub coarse: Option<Pose>,
+    /// The views' estimate, when it ran.
+    pub view: Option<ViewEstimate>,
     /// ICP, when it ran.
     pub icp: Option<IcpSummary>,
     /// Milliseconds of enhance + retrieve + regress (ICP excluded).
@@ -383,6 +412,8 @@ pub struct Localizer<'a> {
     pub enhancer: Option<&'a Enhancer>,
     /// The map.
     pub map: &'a MapIndex,
+    /// Rendered views of the map (used when `params.views`).
+    pub views: Option<&'a ViewIndex>,
 }
 
 impl Localizer<'_> {
@@ -397,6 +428,7 @@ impl Localizer<'_> {
             enhanced: false,
             tile: None,
             coarse: None,
+            view: None,
             icp: None,
             ms_without_icp: 0.0,
         };
@@ -409,13 +441,18 @@ impl Localizer<'_> {
                 img.data = out.to_u8();
             }
         }
-        let mut hits = Vec::new();
-        if self.params.retrieval {
+        let views = self.views.filter(|_| self.params.views);
+        let descriptor = if self.params.retrieval || views.is_some() {
             let (m, size) = self
                 .features
                 .ok_or_else(|| Error::param("retrieval", "no retrieval model"))?;
-            let d = describe(m, size, &input_norm(m)?, &img)?;
-            hits = top_k(&d, &self.map.descriptors, self.params.top_k)?
+            Some(describe(m, size, &input_norm(m)?, &img)?)
+        } else {
+            None
+        };
+        let mut hits = Vec::new();
+        if let (true, Some(d)) = (self.params.retrieval, &descriptor) {
+            hits = top_k(d, &self.map.descriptors, self.params.top_k)?
                 .into_iter()
                 .next()
                 .unwrap_or_default();
@@ -423,20 +460,34 @@ impl Localizer<'_> {
                 .first()
                 .map(|h| (self.map.tiles[h.index].name.clone(), h.score));
         }
+        if let (Some(v), Some(d)) = (views, &descriptor) {
+            res.view = Some(v.estimate(d, &self.params.view_params)?);
+        }
+        let regressed = match (self.params.regression, self.params.coarse_from_prior) {
+            (true, false) => {
+                let reg = self
+                    .regressor
+                    .ok_or_else(|| Error::param("regression", "no pose model"))?;
+                let x = reg.input(&img)?;
+                reg.run(&[x])?.into_iter().next()
+            }
+            _ => None,
+        };
         let coarse = if self.params.coarse_from_prior {
             if frame.prior.is_none() {
                 res.reason = Some("a prior pose was asked for, but the frame has none".into());
                 return Ok(res);
             }
             frame.prior
-        } else if self.params.regression {
-            let reg = self
-                .regressor
-                .ok_or_else(|| Error::param("regression", "no pose model"))?;
-            let x = reg.input(&img)?;
-            let p = reg.run(&[x])?.into_iter().next();
-            match p {
-                Some(p) if self.params.snap_to_tile && !hits.is_empty() => {
+        } else if let Some(v) = &res.view {
+            // The views place the frame (their altitude too: closer than
+            // the network's on the held-out flight, median 26 m against
+            // 30 m); the network, when on, gives the rotation.
+            let rotation = regressed.map_or(v.rotation, |p| p.rotation);
+            Some(Pose::from_rotation_and_center(rotation, v.center))
+        } else if let Some(p) = regressed {
+            match self.params.snap_to_tile && !hits.is_empty() {
+                true => {
                     let c = p.camera_center();
                     let best = hits
                         .iter()
@@ -449,7 +500,7 @@ impl Localizer<'_> {
                         None => p,
                     })
                 }
-                other => other,
+                false => Some(p),
             }
         } else if let Some(h) = hits.first() {
             let c = self.map.tiles[h.index].centre();
@@ -473,7 +524,7 @@ impl Localizer<'_> {
         };
         res.ms_without_icp = t0.elapsed().as_secs_f64() * 1e3;
         let Some(coarse) = coarse else {
-            res.reason = Some("neither retrieval nor regression is on".into());
+            res.reason = Some("neither retrieval, views nor regression is on".into());
             return Ok(res);
         };
         let c = coarse.camera_center();
@@ -496,7 +547,11 @@ impl Localizer<'_> {
                 res.reason = Some("ICP asked for, but the map has no cloud".into());
                 return Ok(res);
             };
-            let s = refine(&pose, depth, k, target, &self.params.icp_params)?;
+            let mut ip = self.params.icp_params.clone();
+            if self.params.coarse_from_prior {
+                ip.yaw_hypotheses = 1;
+            }
+            let s = refine_headings(&pose, depth, k, target, &ip)?;
             if let Some((refined, summary)) = s {
                 if summary.accepted {
                     pose = refined;
@@ -545,6 +600,57 @@ pub fn depth_points(
     pts
 }
 
+/// [`refine`] from `p.yaw_hypotheses` headings (see
+/// [`IcpRefineParams::yaw_hypotheses`]): the accepted result with the
+/// highest fitness (then the lowest RMSE, then the smallest offset), or,
+/// when none is accepted, the result from the coarse heading.
+pub fn refine_headings(
+    pose: &Pose,
+    depth: &Raster<f32>,
+    k: &Intrinsics,
+    target: &Target,
+    p: &IcpRefineParams,
+) -> Result<Option<(Pose, IcpSummary)>> {
+    let n = p.yaw_hypotheses;
+    if n == 0 {
+        return Err(Error::param("icp.yaw_hypotheses", "must be >= 1"));
+    }
+    let c = pose.camera_center();
+    let mut first = None;
+    let mut best: Option<(Pose, IcpSummary)> = None;
+    let mut seconds = 0.0;
+    for h in 0..n {
+        let yaw = std::f64::consts::TAU * h as f64 / n as f64;
+        // Turning the camera by `yaw` about the world z axis: R' = R Rz(-yaw).
+        let start = Pose::from_rotation_and_center(
+            pose.rotation
+                .multiply(&Quat::from_axis_angle([0.0, 0.0, -yaw])?),
+            c,
+        );
+        let Some((refined, mut summary)) = refine(&start, depth, k, target, p)? else {
+            return Ok(None);
+        };
+        seconds += summary.seconds;
+        summary.yaw_offset_deg = yaw.to_degrees();
+        summary.hypotheses = n;
+        let better = summary.accepted
+            && best.as_ref().is_none_or(|(_, b)| {
+                summary.fitness > b.fitness
+                    || (summary.fitness == b.fitness && summary.rmse_m < b.rmse_m)
+            });
+        if better {
+            best = Some((refined, summary.clone()));
+        }
+        if first.is_none() {
+            first = Some((refined, summary));
+        }
+    }
+    Ok(best.or(first).map(|(pose, mut s)| {
+        s.seconds = seconds;
+        (pose, s)
+    }))
+}
+
 /// Point-to-plane ICP of the frame's depth points against the map cloud,
 /// coarse to fine. `None` when the frame has too few depth points.
 pub fn refine(
@@ -583,6 +689,8 @@ pub fn refine(
         points: src.len(),
         correction_m: correction,
         accepted: r.fitness >= p.min_fitness && correction <= p.max_correction_m,
+        yaw_offset_deg: 0.0,
+        hypotheses: 1,
         seconds: t0.elapsed().as_secs_f64(),
     };
     Ok(Some((refined, summary)))
@@ -669,6 +777,55 @@ mod tests {
     }
 
     #[test]
+    fn heading_hypotheses_recover_a_start_turned_around() {
+        let k = Intrinsics::from_fov(64, 48, 60.0).unwrap();
+        let [w, x, y, z] = NADIR_NORTH_UP;
+        let nadir = Quat::new(w, x, y, z).unwrap();
+        let truth = Pose::from_rotation_and_center(
+            Quat::from_axis_angle([0.03, -0.02, 0.3])
+                .unwrap()
+                .multiply(&nadir),
+            [5.0, -10.0, 120.0],
+        );
+        let depth = render_depth(&truth, &k);
+        let target = Target::new(
+            &terrain(2.0),
+            &IcpParams::new(Method::PointToPlane).target_options(),
+        )
+        .unwrap();
+        // The start: the true position, heading turned by 180 degrees
+        // (R_start = R_true Rz(-180 deg)).
+        let turn = std::f64::consts::PI;
+        let start = Pose::from_rotation_and_center(
+            truth
+                .rotation
+                .multiply(&Quat::from_axis_angle([0.0, 0.0, -turn]).unwrap()),
+            truth.camera_center(),
+        );
+        let p = |n| IcpRefineParams {
+            stride: 2,
+            yaw_hypotheses: n,
+            ..IcpRefineParams::default()
+        };
+        let rot = |a: &Pose| skyloc_metrics::pose::rotation_error_deg(&truth, a);
+        assert!(rot(&start) > 170.0, "{}", rot(&start));
+        let (_, s1) = refine_headings(&start, &depth, &k, &target, &p(1))
+            .unwrap()
+            .unwrap();
+        assert_eq!((s1.hypotheses, s1.yaw_offset_deg), (1, 0.0));
+        let (four, s4) = refine_headings(&start, &depth, &k, &target, &p(4))
+            .unwrap()
+            .unwrap();
+        assert!(s4.accepted, "{s4:?}");
+        assert_eq!(s4.hypotheses, 4);
+        assert!(rot(&four) < 1.0, "{}", rot(&four));
+        // The kept start is the best of a superset of the single one.
+        assert!(s4.fitness >= s1.fitness || !s1.accepted, "{s4:?} {s1:?}");
+        assert_eq!(s4.yaw_offset_deg % 90.0, 0.0);
+        assert!(refine_headings(&start, &depth, &k, &target, &p(0)).is_err());
+    }
+
+    #[test]
     fn depth_points_land_on_the_surface() {
         let k = Intrinsics::from_fov(32, 24, 60.0).unwrap();
         let [w, x, y, z] = NADIR_NORTH_UP;
@@ -720,6 +877,7 @@ mod tests {
                 features: Some((&features, size)),
                 enhancer: None,
                 map: &map,
+                views: None,
             }
             .localize(&frame)
             .unwrap()
@@ -769,6 +927,7 @@ mod tests {
             features: Some((&features, size)),
             enhancer: None,
             map: &map,
+            views: None,
         }
         .localize(&with_depth)
         .unwrap();

@@ -45,6 +45,74 @@ pub fn f16_to_f32(h: u16) -> f32 {
     f32::from_bits(bits)
 }
 
+/// f32 to f16 (IEEE binary16), rounded to nearest, ties to even; values
+/// beyond the f16 range become infinities, NaN stays NaN.
+pub fn f32_to_f16(x: f32) -> u16 {
+    const F16_EXP_BIAS: i32 = 15;
+    const F32_EXP_BIAS: i32 = 127;
+    const MANTISSA_SHIFT: u32 = 13;
+    let bits = x.to_bits();
+    let sign = ((bits >> 16) & 0x8000) as u16;
+    let exp = ((bits >> 23) & 0xff) as i32;
+    let man = bits & 0x007f_ffff;
+    if exp == 0xff {
+        return sign | 0x7c00 | if man != 0 { 0x0200 } else { 0 };
+    }
+    let e = exp - F32_EXP_BIAS + F16_EXP_BIAS;
+    if e >= 0x1f {
+        return sign | 0x7c00;
+    }
+    // Round `m` (with `shift` bits to drop) to nearest, ties to even.
+    let round = |m: u32, shift: u32| -> u32 {
+        let half = 1u32 << (shift - 1);
+        let rest = m & ((1u32 << shift) - 1);
+        let q = m >> shift;
+        if rest > half || (rest == half && q & 1 == 1) {
+            q + 1
+        } else {
+            q
+        }
+    };
+    if e <= 0 {
+        // Subnormal (or zero) in f16: value = q * 2^-24.
+        if e < -10 {
+            return sign;
+        }
+        let m = man | 0x0080_0000;
+        let shift = (MANTISSA_SHIFT as i32 + 1 - e) as u32;
+        return sign | round(m, shift) as u16;
+    }
+    // Normal; a mantissa carry moves into the exponent (and may reach inf).
+    let q = round(man, MANTISSA_SHIFT);
+    sign | (((e as u32) << 10) + q) as u16
+}
+
+/// Encodes a row-major matrix as `.npy` f16 bytes (version 1.0, `<f2`),
+/// each value rounded by [`f32_to_f16`].
+pub fn encode_npy_f16(rows: usize, cols: usize, data: &[f32]) -> Vec<u8> {
+    let mut out = npy_header("<f2", rows, cols);
+    out.reserve(data.len() * F16_BYTES);
+    for v in data {
+        out.extend_from_slice(&f32_to_f16(*v).to_le_bytes());
+    }
+    out
+}
+
+fn npy_header(descr: &str, rows: usize, cols: usize) -> Vec<u8> {
+    const ALIGN: usize = 64;
+    let mut header =
+        format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': ({rows}, {cols}), }}");
+    let total = NPY_MAGIC.len() + 4 + header.len() + 1;
+    header.push_str(&" ".repeat((ALIGN - total % ALIGN) % ALIGN));
+    header.push('\n');
+    let mut out = Vec::with_capacity(10 + header.len());
+    out.extend_from_slice(NPY_MAGIC);
+    out.extend_from_slice(&[1, 0]);
+    out.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    out.extend_from_slice(header.as_bytes());
+    out
+}
+
 /// Parses a little-endian `.npy` of dtype `<f4` or `<f2`, C order, 1-D or
 /// 2-D. Errors name the byte offset; NaN/inf values are rejected (row, col).
 pub fn parse_npy(bytes: &[u8]) -> std::result::Result<NpyMatrix, String> {
@@ -161,17 +229,8 @@ pub fn write_npy_f32(path: &Path, rows: usize, cols: usize, data: &[f32]) -> Res
 
 /// Encodes a row-major f32 matrix as `.npy` bytes (version 1.0, `<f4`).
 pub fn encode_npy_f32(rows: usize, cols: usize, data: &[f32]) -> Vec<u8> {
-    const ALIGN: usize = 64;
-    let mut header =
-        format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({rows}, {cols}), }}");
-    let total = NPY_MAGIC.len() + 4 + header.len() + 1;
-    header.push_str(&" ".repeat((ALIGN - total % ALIGN) % ALIGN));
-    header.push('\n');
-    let mut out = Vec::with_capacity(10 + header.len() + data.len() * F32_BYTES);
-    out.extend_from_slice(NPY_MAGIC);
-    out.extend_from_slice(&[1, 0]);
-    out.extend_from_slice(&(header.len() as u16).to_le_bytes());
-    out.extend_from_slice(header.as_bytes());
+    let mut out = npy_header("<f4", rows, cols);
+    out.reserve(data.len() * F32_BYTES);
     for v in data {
         out.extend_from_slice(&v.to_le_bytes());
     }
@@ -486,6 +545,40 @@ pub fn select_rows(m: &NpyMatrix, rows: &[usize]) -> Result<Vec<f32>> {
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    #[test]
+    fn f16_encoding_round_trips_every_value_and_rounds_to_nearest_even() {
+        // Every finite f16 survives f16 -> f32 -> f16.
+        for h in 0u16..=u16::MAX {
+            let v = f16_to_f32(h);
+            if v.is_nan() {
+                assert!(f16_to_f32(f32_to_f16(v)).is_nan());
+                continue;
+            }
+            assert_eq!(f32_to_f16(v), h, "{h:#06x} ({v})");
+        }
+        // Against the nearest representable value, computed independently:
+        // between neighbours a < b, below the midpoint goes to a, above to b,
+        // the midpoint to the one with an even mantissa.
+        for h in 0x0000u16..0x7bff {
+            let (a, b) = (f64::from(f16_to_f32(h)), f64::from(f16_to_f32(h + 1)));
+            let mid = (a + b) / 2.0;
+            let even = if h % 2 == 0 { h } else { h + 1 };
+            assert_eq!(f32_to_f16(((a + mid) / 2.0) as f32), h);
+            assert_eq!(f32_to_f16(((mid + b) / 2.0) as f32), h + 1);
+            if (mid as f32) as f64 == mid {
+                assert_eq!(f32_to_f16(mid as f32), even, "midpoint of {h:#06x}");
+            }
+        }
+        assert_eq!(f32_to_f16(1e6), 0x7c00);
+        assert_eq!(f32_to_f16(-1e6), 0xfc00);
+        assert_eq!(f32_to_f16(1e-9), 0);
+        assert_eq!(f32_to_f16(-0.0), 0x8000);
+        let m = parse_npy(&encode_npy_f16(2, 2, &[1.0, -2.0, 0.1, 3.0])).unwrap();
+        assert_eq!((m.rows, m.cols), (2, 2));
+        assert_eq!(m.data[..2], [1.0, -2.0]);
+        assert!((m.data[2] - 0.1).abs() < 1e-4);
+    }
 
     #[test]
     fn npy_f32_roundtrip_and_f16() {
