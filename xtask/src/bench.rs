@@ -149,6 +149,7 @@ fn bench_all(venv: &Path, out: &Path) -> anyhow::Result<()> {
     if !ort {
         eprintln!("SKYLOC_ORT_LIB is not set: ONNX Runtime columns are skipped (docs/NN.md)");
     }
+    let examples = build_examples(&root, ort)?;
     let mut md = String::from(
         "# skyloc benchmarks\n\nOne run of `cargo xtask bench all` on this machine; compare ratios within a table, not across runs.\n",
     );
@@ -166,21 +167,8 @@ fn bench_all(venv: &Path, out: &Path) -> anyhow::Result<()> {
                 args.push((*a).to_string());
             }
         }
-        let mut cmd = Command::new(env!("CARGO"));
-        cmd.current_dir(&root).args([
-            "run",
-            "--release",
-            "--quiet",
-            "-p",
-            ex.package,
-            "--example",
-            ex.example,
-        ]);
-        if ort && !ex.features.is_empty() {
-            cmd.args(["--features", &format!("{}/{}", ex.package, ex.features)]);
-        }
-        let output = cmd
-            .arg("--")
+        let output = Command::new(examples.join(ex.example))
+            .current_dir(&root)
             .args(&args)
             .output()
             .with_context(|| format!("running the {} example", ex.example))?;
@@ -218,8 +206,32 @@ fn bench_all(venv: &Path, out: &Path) -> anyhow::Result<()> {
         .with_context(|| format!("creating the folder of {}", out.display()))?;
     std::fs::write(&out, md).with_context(|| format!("writing {}", out.display()))?;
     eprintln!("wrote {}", out.display());
-    bench_icp("10000,100000", &venv)?;
+    bench_icp_with("10000,100000", &venv, Some(&examples))?;
     Ok(())
+}
+
+/// Builds every example of the workspace once, in release mode (one
+/// feature unification for all: building them one `-p` at a time with
+/// their own features rebuilds tract and candle several times), with the
+/// examples' ONNX Runtime features when `ort`. Returns the examples folder.
+fn build_examples(root: &Path, ort: bool) -> anyhow::Result<PathBuf> {
+    let mut cmd = Command::new(env!("CARGO"));
+    cmd.current_dir(root)
+        .args(["build", "--release", "--quiet", "--workspace", "--examples"]);
+    let features: Vec<String> = EXAMPLES
+        .iter()
+        .filter(|e| ort && !e.features.is_empty())
+        .map(|e| format!("{}/{}", e.package, e.features))
+        .collect();
+    if !features.is_empty() {
+        cmd.args(["--features", &features.join(",")]);
+    }
+    eprintln!("building the benchmark examples (release, --workspace)");
+    let status = cmd.status().context("running cargo build --examples")?;
+    if !status.success() {
+        bail!("building the benchmark examples failed");
+    }
+    Ok(root.join("target").join("release").join("examples"))
 }
 
 /// Run a benchmark task.
@@ -241,21 +253,34 @@ pub fn run(task: BenchTask) -> anyhow::Result<()> {
 const ICP_BENCH_EPS: &str = "1e-5";
 
 fn bench_icp(sizes: &str, venv: &Path) -> anyhow::Result<()> {
+    bench_icp_with(sizes, venv, None)
+}
+
+/// `bench icp`, with the example binary from `examples` (already built)
+/// or else through `cargo run`.
+fn bench_icp_with(sizes: &str, venv: &Path, examples: Option<&Path>) -> anyhow::Result<()> {
     let root = workspace_root();
     let dir = root.join("target").join("icp-bench");
     let dir_s = dir.to_string_lossy().into_owned();
-    let status = Command::new(env!("CARGO"))
+    let mut cmd = match examples {
+        Some(e) => Command::new(e.join("bench_icp")),
+        None => {
+            let mut c = Command::new(env!("CARGO"));
+            c.args([
+                "run",
+                "--release",
+                "--quiet",
+                "-p",
+                "skyloc-icp",
+                "--example",
+                "bench_icp",
+                "--",
+            ]);
+            c
+        }
+    };
+    let status = cmd
         .current_dir(&root)
-        .args([
-            "run",
-            "--release",
-            "--quiet",
-            "-p",
-            "skyloc-icp",
-            "--example",
-            "bench_icp",
-            "--",
-        ])
         .args([sizes, &dir_s])
         .status()
         .context("running the skyloc-icp bench")?;
