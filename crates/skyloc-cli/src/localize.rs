@@ -81,6 +81,9 @@ pub struct LocalizeArgs {
     /// Headings ICP tries from an image-based start (1: the coarse one).
     #[arg(long, default_value_t = skyloc_pose::localize::IcpRefineParams::default().yaw_hypotheses)]
     pub icp_headings: usize,
+    /// Headings that go on past ICP's first pass (the best by fitness).
+    #[arg(long, default_value_t = skyloc_pose::localize::IcpRefineParams::default().heading_survivors)]
+    pub icp_survivors: usize,
     /// ICP correspondence distances of the coarse-to-fine passes, metres.
     #[arg(long, value_delimiter = ',')]
     pub icp_distances: Option<Vec<f64>>,
@@ -313,6 +316,7 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
 fn icp_params(args: &LocalizeArgs) -> anyhow::Result<skyloc_pose::localize::IcpRefineParams> {
     let mut p = skyloc_pose::localize::IcpRefineParams {
         yaw_hypotheses: args.icp_headings,
+        heading_survivors: args.icp_survivors,
         ..Default::default()
     };
     if let Some(d) = &args.icp_distances {
@@ -333,8 +337,8 @@ fn icp_params(args: &LocalizeArgs) -> anyhow::Result<skyloc_pose::localize::IcpR
         }
         p.max_correction_m = m;
     }
-    if p.yaw_hypotheses == 0 {
-        return Err(BadInput("--icp-headings: need at least 1".into()).into());
+    if p.yaw_hypotheses == 0 || p.heading_survivors == 0 {
+        return Err(BadInput("--icp-headings and --icp-survivors: need at least 1".into()).into());
     }
     Ok(p)
 }

@@ -98,6 +98,9 @@ pub struct IcpRefineParams {
     /// and ICP does not recover a heading that far off. A start from a
     /// prior pose uses only its own heading.
     pub yaw_hypotheses: usize,
+    /// Headings that go on past the first (widest) pass: the best by
+    /// first-pass fitness, then inlier RMSE (`>= yaw_hypotheses`: all).
+    pub heading_survivors: usize,
 }
 
 impl Default for IcpRefineParams {
@@ -109,6 +112,7 @@ impl Default for IcpRefineParams {
             min_fitness: 0.5,
             max_correction_m: 100.0,
             yaw_hypotheses: 12,
+            heading_survivors: 4,
         }
     }
 }
@@ -601,9 +605,11 @@ pub fn depth_points(
 }
 
 /// [`refine`] from `p.yaw_hypotheses` headings (see
-/// [`IcpRefineParams::yaw_hypotheses`]): the accepted result with the
-/// highest fitness (then the lowest RMSE, then the smallest offset), or,
-/// when none is accepted, the result from the coarse heading.
+/// [`IcpRefineParams::yaw_hypotheses`]): every heading gets the first
+/// (widest) pass; the `p.heading_survivors` best of them (highest fitness,
+/// then lowest inlier RMSE, then heading order) get the remaining passes;
+/// the accepted result with the highest final fitness (then the lowest
+/// RMSE) is kept or, when none is accepted, the best survivor's.
 pub fn refine_headings(
     pose: &Pose,
     depth: &Raster<f32>,
@@ -615,10 +621,23 @@ pub fn refine_headings(
     if n == 0 {
         return Err(Error::param("icp.yaw_hypotheses", "must be >= 1"));
     }
+    if p.heading_survivors == 0 {
+        return Err(Error::param("icp.heading_survivors", "must be >= 1"));
+    }
+    let Some((&first_distance, rest)) = p.max_distances.split_first() else {
+        return Err(Error::param("icp.max_distances", "needs at least one pass"));
+    };
     let c = pose.camera_center();
-    let mut first = None;
-    let mut best: Option<(Pose, IcpSummary)> = None;
+    let wide = IcpRefineParams {
+        max_distances: vec![first_distance],
+        ..p.clone()
+    };
+    let narrow = IcpRefineParams {
+        max_distances: rest.to_vec(),
+        ..p.clone()
+    };
     let mut seconds = 0.0;
+    let mut first_pass = Vec::with_capacity(n);
     for h in 0..n {
         let yaw = std::f64::consts::TAU * h as f64 / n as f64;
         // Turning the camera by `yaw` about the world z axis: R' = R Rz(-yaw).
@@ -627,25 +646,52 @@ pub fn refine_headings(
                 .multiply(&Quat::from_axis_angle([0.0, 0.0, -yaw])?),
             c,
         );
-        let Some((refined, mut summary)) = refine(&start, depth, k, target, p)? else {
+        let Some((moved, summary)) = refine(&start, depth, k, target, &wide)? else {
             return Ok(None);
         };
         seconds += summary.seconds;
+        first_pass.push((yaw, start, moved, summary));
+    }
+    let ranks = |a: &IcpSummary, b: &IcpSummary| {
+        b.fitness
+            .total_cmp(&a.fitness)
+            .then(a.rmse_m.total_cmp(&b.rmse_m))
+    };
+    // Stable sort: equal ranks stay in heading order.
+    first_pass.sort_by(|a, b| ranks(&a.3, &b.3));
+    let mut best: Option<(Pose, IcpSummary)> = None;
+    let mut fallback = None;
+    for (yaw, start, moved, s1) in first_pass.into_iter().take(p.heading_survivors) {
+        let (refined, mut summary) = if rest.is_empty() {
+            (moved, s1)
+        } else {
+            let Some((refined, s2)) = refine(&moved, depth, k, target, &narrow)? else {
+                return Ok(None);
+            };
+            seconds += s2.seconds;
+            let correction = skyloc_metrics::pose::position_error(&start, &refined);
+            let summary = IcpSummary {
+                iterations: s1.iterations + s2.iterations,
+                correction_m: correction,
+                accepted: s2.fitness >= p.min_fitness && correction <= p.max_correction_m,
+                ..s2
+            };
+            (refined, summary)
+        };
         summary.yaw_offset_deg = yaw.to_degrees();
         summary.hypotheses = n;
         let better = summary.accepted
-            && best.as_ref().is_none_or(|(_, b)| {
-                summary.fitness > b.fitness
-                    || (summary.fitness == b.fitness && summary.rmse_m < b.rmse_m)
-            });
+            && best
+                .as_ref()
+                .is_none_or(|(_, b)| ranks(&summary, b) == std::cmp::Ordering::Less);
         if better {
             best = Some((refined, summary.clone()));
         }
-        if first.is_none() {
-            first = Some((refined, summary));
+        if fallback.is_none() {
+            fallback = Some((refined, summary));
         }
     }
-    Ok(best.or(first).map(|(pose, mut s)| {
+    Ok(best.or(fallback).map(|(pose, mut s)| {
         s.seconds = seconds;
         (pose, s)
     }))
@@ -823,6 +869,21 @@ mod tests {
         assert!(s4.fitness >= s1.fitness || !s1.accepted, "{s4:?} {s1:?}");
         assert_eq!(s4.yaw_offset_deg % 90.0, 0.0);
         assert!(refine_headings(&start, &depth, &k, &target, &p(0)).is_err());
+        // One survivor of the first pass: still one of the four headings,
+        // refined to the truth.
+        let one = IcpRefineParams {
+            heading_survivors: 1,
+            ..p(4)
+        };
+        let (kept, s) = refine_headings(&start, &depth, &k, &target, &one)
+            .unwrap()
+            .unwrap();
+        assert!(s.accepted && rot(&kept) < 1.0, "{s:?}");
+        let none = IcpRefineParams {
+            heading_survivors: 0,
+            ..p(4)
+        };
+        assert!(refine_headings(&start, &depth, &k, &target, &none).is_err());
     }
 
     #[test]
