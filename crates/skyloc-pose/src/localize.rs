@@ -265,7 +265,8 @@ fn describe(features: &Model, size: usize, norm: &Normalisation, img: &Rgb) -> R
     Ok(out.swap_remove(0))
 }
 
-fn input_norm(m: &Model) -> Result<Normalisation> {
+/// The input normalisation a retrieval model's contract declares.
+pub(crate) fn input_norm(m: &Model) -> Result<Normalisation> {
     m.contract()
         .inputs
         .first()
@@ -445,7 +446,9 @@ impl Localizer<'_> {
                 img.data = out.to_u8();
             }
         }
-        let views = self.views.filter(|_| self.params.views);
+        let views = self
+            .views
+            .filter(|_| self.params.views && !self.params.coarse_from_prior);
         let descriptor = if self.params.retrieval || views.is_some() {
             let (m, size) = self
                 .features

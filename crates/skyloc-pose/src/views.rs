@@ -33,10 +33,11 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use skyloc_core::pose::{Pose, Quat};
 use skyloc_features::retrieve::top_k;
+use skyloc_nn::Tensor;
 use skyloc_nn::infer::Model;
-use skyloc_nn::{Normalisation, Tensor};
 
 use crate::data::load_flight;
+use crate::localize::input_norm;
 use crate::{Error, Result};
 
 /// Descriptor file of a view database.
@@ -411,14 +412,6 @@ fn meta_bytes(meta: &ViewsFile) -> Result<Vec<u8>> {
     let mut v = serde_json::to_vec(meta).map_err(Error::train)?;
     v.push(b'\n');
     Ok(v)
-}
-
-fn input_norm(m: &Model) -> Result<Normalisation> {
-    m.contract()
-        .inputs
-        .first()
-        .and_then(|i| i.normalisation.clone())
-        .ok_or_else(|| Error::param("features", "the model's input has no normalisation"))
 }
 
 #[cfg(test)]
