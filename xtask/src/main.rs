@@ -208,10 +208,19 @@ fn demo(out: &Path, rerun: bool) -> anyhow::Result<()> {
         &[
             ("poses-day.txt", &[]),
             ("poses-night.txt", &["--variant", "night"]),
-            ("poses-day-retrieval.txt", &["--no-regression", "--no-icp"]),
+            (
+                "poses-day-retrieval.txt",
+                &["--no-views", "--no-regression", "--no-icp"],
+            ),
             (
                 "poses-night-retrieval.txt",
-                &["--variant", "night", "--no-regression", "--no-icp"],
+                &[
+                    "--variant",
+                    "night",
+                    "--no-views",
+                    "--no-regression",
+                    "--no-icp",
+                ],
             ),
             ("poses-prior-icp.txt", &["--from-prior"]),
         ],
@@ -289,7 +298,10 @@ fn brighton(bin: &Path, survey: &Path, out: &Path, rerun: bool) -> anyhow::Resul
         &[],
         &[
             ("poses-images.txt", &["--no-icp"]),
-            ("poses-retrieval.txt", &["--no-icp", "--no-regression"]),
+            (
+                "poses-retrieval.txt",
+                &["--no-icp", "--no-views", "--no-regression"],
+            ),
             ("poses-prior.txt", &["--no-icp", "--from-prior"]),
         ],
     )?;

@@ -79,6 +79,9 @@ pub struct LocalizeArgs {
     #[arg(long)]
     pub no_snap: bool,
     /// Headings ICP tries from an image-based start (1: the coarse one).
+    /// This and the other ICP flags set the image-based start's ICP; a
+    /// start from the prior uses 30/10/3 m passes, a 40 m trust region and
+    /// its own heading.
     #[arg(long, default_value_t = skyloc_pose::localize::IcpRefineParams::default().yaw_hypotheses)]
     pub icp_headings: usize,
     /// Headings that go on past ICP's first pass (the best by fitness).

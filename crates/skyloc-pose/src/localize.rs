@@ -103,6 +103,20 @@ pub struct IcpRefineParams {
     pub heading_survivors: usize,
 }
 
+impl IcpRefineParams {
+    /// The settings for a start from a prior pose (see
+    /// [`LocalizeParams::prior_icp_params`]).
+    pub fn for_prior() -> Self {
+        Self {
+            max_distances: vec![30.0, 10.0, 3.0],
+            max_correction_m: 40.0,
+            yaw_hypotheses: 1,
+            heading_survivors: 1,
+            ..Self::default()
+        }
+    }
+}
+
 impl Default for IcpRefineParams {
     fn default() -> Self {
         Self {
@@ -146,8 +160,14 @@ pub struct LocalizeParams {
     pub retrieval_altitude_m: Option<f64>,
     /// A position farther than this outside every tile is "not localised".
     pub map_margin_m: f64,
-    /// ICP settings.
+    /// ICP settings from an image-based start (retrieval, views,
+    /// regression).
     pub icp_params: IcpRefineParams,
+    /// ICP settings from a prior pose ([`Self::coarse_from_prior`]): a
+    /// prior is metres off, so the passes start at 30 m, the trust region
+    /// is 40 m and only its own heading is tried (on the demo flight a
+    /// 60 m first pass let one of 40 prior frames slide 49 m away).
+    pub prior_icp_params: IcpRefineParams,
     /// The views' estimate.
     pub view_params: ViewParams,
 }
@@ -166,6 +186,7 @@ impl Default for LocalizeParams {
             retrieval_altitude_m: None,
             map_margin_m: 100.0,
             icp_params: IcpRefineParams::default(),
+            prior_icp_params: IcpRefineParams::for_prior(),
             view_params: ViewParams::default(),
         }
     }
@@ -554,11 +575,11 @@ impl Localizer<'_> {
                 res.reason = Some("ICP asked for, but the map has no cloud".into());
                 return Ok(res);
             };
-            let mut ip = self.params.icp_params.clone();
-            if self.params.coarse_from_prior {
-                ip.yaw_hypotheses = 1;
-            }
-            let s = refine_headings(&pose, depth, k, target, &ip)?;
+            let ip = match self.params.coarse_from_prior {
+                true => &self.params.prior_icp_params,
+                false => &self.params.icp_params,
+            };
+            let s = refine_headings(&pose, depth, k, target, ip)?;
             if let Some((refined, summary)) = s {
                 if summary.accepted {
                     pose = refined;
