@@ -68,8 +68,9 @@ pub struct ViewParams {
 }
 
 /// Chosen on a validation flight (`--flight-seed 21`, 1,600 frames, not
-/// the held-out test flight): median horizontal error 55 m, against 57 m
-/// for `top_k` 10 and 60 m for 3; radius 50 m: 64 m, 200 m: 60 m.
+/// the held-out test flight): median horizontal error 55 m, against 56 m
+/// for `top_k` 10 and 60 m for 3; radius 50 m: 64 m, 200 m: 60 m;
+/// temperature 0.05: 57 m.
 impl Default for ViewParams {
     fn default() -> Self {
         Self {
