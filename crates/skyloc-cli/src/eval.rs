@@ -3,18 +3,25 @@
 //! Every subcommand prints Markdown (the published table layouts, with a
 //! header stating the conventions) or, with `--json`, one JSON object on one
 //! line; `--out DIR` also writes `report.md`, `report.json` (pretty) and the
-//! SVG plots of the report into `DIR`. Bad input (sizes, NaN, unknown or
+//! plots of the report (each as SVG and PNG) into `DIR`. Bad input (sizes, NaN, unknown or
 //! duplicate names, empty query sets, malformed lines) is an error naming
 //! the file and line, reported by `main` with exit code 2.
 
 mod commands;
 
-pub use commands::{ImageArgs, PoseArgs, RankArgs, RetrievalArgs, RigSimArgs, StatsArgs};
+pub use commands::{
+    ImageArgs, PoseArgs, RankArgs, RetrievalArgs, RigSimArgs, SCHEMA_COMMANDS, StatsArgs,
+    report_schema,
+};
 
 use anyhow::Context as _;
 use clap::{Args, Subcommand};
 use serde::Serialize;
+use skyloc_metrics::plot::LinePlot;
 use std::path::{Path, PathBuf};
+
+/// PNG plots are drawn at this multiple of the SVG size (1280 x 840).
+const PNG_SCALE: u32 = 2;
 
 /// `skyloc eval` subcommands.
 #[derive(Debug, Subcommand)]
@@ -35,6 +42,16 @@ pub enum EvalCommand {
     Stats(StatsArgs),
     /// Image quality: PSNR, SSIM, no-reference SNR.
     Image(ImageArgs),
+    /// Print the JSON Schema of a subcommand's `--json` / report.json output
+    /// (the published copies are docs/schemas/eval-*.schema.json).
+    Schema(SchemaArgs),
+}
+
+/// `skyloc eval schema`.
+#[derive(Debug, Clone, Args)]
+pub struct SchemaArgs {
+    /// The subcommand: retrieval, pose, rig-sim, rank, stats or image.
+    pub command: String,
 }
 
 /// Output options shared by every subcommand.
@@ -43,20 +60,20 @@ pub struct OutputArgs {
     /// Print one JSON object (one line) instead of Markdown.
     #[arg(long)]
     pub json: bool,
-    /// Also write report.md, report.json and SVG plots into this folder.
+    /// Also write report.md, report.json and the plots (SVG and PNG) into this folder.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
 }
 
-/// A finished report: Markdown, JSON and named SVG plots.
+/// A finished report: Markdown, JSON and named plots.
 #[derive(Debug, Clone)]
 pub struct Report {
     /// The Markdown document.
     pub markdown: String,
     /// The JSON document.
     pub json: serde_json::Value,
-    /// `(file name, SVG text)` pairs.
-    pub plots: Vec<(String, String)>,
+    /// `(file stem, plot)` pairs: written as `{stem}.svg` and `{stem}.png`.
+    pub plots: Vec<(String, LinePlot)>,
 }
 
 impl Report {
@@ -74,16 +91,17 @@ impl Report {
     }
 }
 
-/// The output options of a command.
-fn output_of(cmd: &EvalCommand) -> &OutputArgs {
-    match cmd {
+/// The output options of a command (`None` for `schema`).
+fn output_of(cmd: &EvalCommand) -> Option<&OutputArgs> {
+    Some(match cmd {
         EvalCommand::Retrieval(a) => &a.output,
         EvalCommand::Pose(a) => &a.output,
         EvalCommand::RigSim(a) => &a.output,
         EvalCommand::Rank(a) => &a.output,
         EvalCommand::Stats(a) => &a.output,
         EvalCommand::Image(a) => &a.output,
-    }
+        EvalCommand::Schema(_) => return None,
+    })
 }
 
 /// Builds the report of a command (no output written).
@@ -95,31 +113,54 @@ pub fn build(cmd: &EvalCommand) -> anyhow::Result<Report> {
         EvalCommand::Rank(a) => commands::rank(a),
         EvalCommand::Stats(a) => commands::stats(a),
         EvalCommand::Image(a) => commands::image(a),
+        EvalCommand::Schema(a) => Err(crate::BadInput(format!(
+            "'schema {}' prints a schema, not a report",
+            a.command
+        ))
+        .into()),
     }
 }
 
-/// Writes `report.md`, `report.json` and the plots into `dir` (atomically,
-/// file by file).
+/// Writes `report.md`, `report.json` and the plots (SVG, and PNG at twice
+/// the SVG size) into `dir` (atomically, file by file).
 pub fn write_report(dir: &Path, report: &Report) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     skyloc_core::fsutil::write_bytes_atomic(&dir.join("report.md"), report.markdown.as_bytes())?;
     let mut json = serde_json::to_string_pretty(&report.json)?;
     json.push('\n');
     skyloc_core::fsutil::write_bytes_atomic(&dir.join("report.json"), json.as_bytes())?;
-    for (name, svg) in &report.plots {
-        skyloc_core::fsutil::write_bytes_atomic(&dir.join(name), svg.as_bytes())?;
+    for (stem, plot) in &report.plots {
+        let svg = dir.join(format!("{stem}.svg"));
+        skyloc_core::fsutil::write_bytes_atomic(&svg, plot.to_svg().as_bytes())?;
+        let raster = plot.to_rgb(PNG_SCALE);
+        let img = image::RgbImage::from_raw(raster.width, raster.height, raster.pixels)
+            .context("plot raster size")?;
+        skyloc_report::figures::write_png(&img, &dir.join(format!("{stem}.png")))?;
     }
     Ok(())
 }
 
 /// Runs `skyloc eval <cmd>`.
 pub fn run(cmd: EvalCommand) -> anyhow::Result<()> {
+    if let EvalCommand::Schema(a) = &cmd {
+        let schema = report_schema(&a.command).ok_or_else(|| {
+            crate::BadInput(format!(
+                "no report schema for '{}' (one of: {})",
+                a.command,
+                SCHEMA_COMMANDS.join(", ")
+            ))
+        })?;
+        println!("{}", serde_json::to_string_pretty(&schema)?);
+        return Ok(());
+    }
     let report = build(&cmd)?;
-    let out = output_of(&cmd);
+    let Some(out) = output_of(&cmd) else {
+        return Ok(());
+    };
     if let Some(dir) = &out.out {
         write_report(dir, &report)?;
         eprintln!(
-            "wrote report.md, report.json and {} plot(s) to {}",
+            "wrote report.md, report.json and {} plot(s) (SVG + PNG) to {}",
             report.plots.len(),
             dir.display()
         );

@@ -474,6 +474,7 @@ pub fn score_report(
             },
             gallery_locations: GalleryLocations::Csv(loc),
             altitude_edges: Vec::new(),
+            distance: skyloc_metrics::retrieval::task::DistanceKind::Planar,
         },
         &RetrievalConfig::default(),
         &EngineOptions::default(),

@@ -23,6 +23,27 @@ MAX_CORR = 2.0
 MAX_IT = 100
 
 
+def status_kib(field):
+    """A /proc/self/status field in KiB (Linux; 0 elsewhere)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith(field):
+                    return int(line.split()[1])
+    except OSError:
+        pass
+    return 0
+
+
+def reset_peak_rss():
+    """Resets VmHWM to the current RSS (Linux >= 4.0)."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+    except OSError:
+        pass
+
+
 def errors(T, truth):
     d = np.linalg.inv(truth) @ T
     c = np.clip((np.trace(d[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)
@@ -34,14 +55,16 @@ def main():
     rot_eps, trans_eps = float(sys.argv[3]), float(sys.argv[4])
     truth = np.load(f"{out_dir}/truth.npy")
     voxel = float(os.environ["VOXEL"]) if os.environ.get("VOXEL") else None
-    print("| points | threads | library method | prepare target ms | prepare source ms | register ms | iterations | rot err deg | trans err mm |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| points | threads | library method | prepare target ms | prepare source ms | register ms | iterations | rot err deg | trans err mm | peak MiB over input |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for n in sizes:
         tgt = np.load(f"{out_dir}/target_{n}.npy")[:, :3].copy()
         src = np.load(f"{out_dir}/source_{n}.npy")[:, :3].copy()
         for threads in (1, 2):
             for reg in ("ICP", "PLANE_ICP", "GICP"):
                 tp, sp, rt = [], [], []
+                reset_peak_rss()
+                rss0 = status_kib("VmRSS:")
                 for _ in range(REPS):
                     t0 = time.perf_counter()
                     t = small_gicp.PointCloud(tgt)
@@ -68,14 +91,17 @@ def main():
                     tp.append((t1 - t0) * 1e3)
                     sp.append((t2 - t1) * 1e3)
                     rt.append((t3 - t2) * 1e3)
+                peak = (status_kib("VmHWM:") - rss0) / 1024.0
                 dr, dt = errors(r.T_target_source, truth)
                 print(f"| {n} | {threads} | small_gicp {reg} | {np.median(tp):.1f} | {np.median(sp):.1f} | "
-                      f"{np.median(rt):.1f} | {r.iterations} | {dr:.4f} | {dt:.2f} |", flush=True)
+                      f"{np.median(rt):.1f} | {r.iterations} | {dr:.4f} | {dt:.2f} | {peak:.1f} |", flush=True)
         if o3d is None or os.environ.get("NO_O3D") or (n > 20000 and not os.environ.get("O3D_BIG")):
             continue
         for name in ("point", "plane", "gicp"):
             tp, rt = [], []
             reps = 1 if n > 20000 else 3
+            reset_peak_rss()
+            rss0 = status_kib("VmRSS:")
             for _ in range(reps):
                 t0 = time.perf_counter()
                 t = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(tgt))
@@ -97,9 +123,10 @@ def main():
                 t2 = time.perf_counter()
                 tp.append((t1 - t0) * 1e3)
                 rt.append((t2 - t1) * 1e3)
+            peak = (status_kib("VmHWM:") - rss0) / 1024.0
             dr, dt = errors(np.asarray(r.transformation), truth)
             print(f"| {n} | 1 | open3d {name} | {np.median(tp):.1f} (both) | - | {np.median(rt):.1f} | - | "
-                  f"{dr:.4f} | {dt:.2f} |", flush=True)
+                  f"{dr:.4f} | {dt:.2f} | {peak:.1f} |", flush=True)
 
 
 if __name__ == "__main__":

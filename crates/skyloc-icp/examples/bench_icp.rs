@@ -46,6 +46,24 @@ fn write_points(path: &Path, pts: &[[f64; 3]]) -> std::io::Result<()> {
     write_npy(path, &rows)
 }
 
+/// A `/proc/self/status` field in KiB (Linux; 0 elsewhere).
+fn status_kib(field: &str) -> u64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with(field))
+                .and_then(|l| l.split_whitespace().nth(1))
+                .and_then(|v| v.parse().ok())
+        })
+        .unwrap_or(0)
+}
+
+/// Resets the peak RSS (VmHWM) to the current RSS (Linux >= 4.0).
+fn reset_peak_rss() {
+    let _ = std::fs::write("/proc/self/clear_refs", "5");
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
@@ -78,9 +96,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         );
     }
     println!(
-        "| points | threads | method | prepare target ms | prepare source ms | register ms | iterations | rot err deg | trans err mm |"
+        "| points | threads | method | prepare target ms | prepare source ms | register ms | iterations | rot err deg | trans err mm | peak MiB over input |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     for &n in &sizes {
         let target = synthetic::scene(n, 0.01, 1);
         // source = truth⁻¹(sampling 2): registration must return `truth`.
@@ -104,6 +122,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 params.relative_fitness = 0.0;
                 let (mut tp, mut sp, mut rt) = (Vec::new(), Vec::new(), Vec::new());
                 let mut last = None;
+                reset_peak_rss();
+                let rss0 = status_kib("VmRSS:");
                 for _ in 0..REPS {
                     let out = pool.install(|| -> skyloc_icp::Result<_> {
                         let t0 = Instant::now();
@@ -132,10 +152,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     rt.push(out.2.as_secs_f64() * 1e3);
                     last = Some(out.3);
                 }
+                let peak_mib = status_kib("VmHWM:").saturating_sub(rss0) as f64 / 1024.0;
                 let Some(r) = last else { continue };
                 let (dr, dt, _) = synthetic::transform_error(&truth, &r.transform);
                 println!(
-                    "| {n} | {threads} | {method:?} | {:.1} | {:.1} | {:.1} | {} | {:.4} | {:.2} |",
+                    "| {n} | {threads} | {method:?} | {:.1} | {:.1} | {:.1} | {} | {:.4} | {:.2} | {peak_mib:.1} |",
                     median(tp),
                     median(sp),
                     median(rt),

@@ -30,6 +30,9 @@ impl Lcg {
     }
 }
 
+/// Side of the square GEMM used as the peak reference.
+const SQUARE: usize = 4096;
+
 fn gemm_gflops(m: usize, n: usize, k: usize, par: Par, reps: usize) -> f64 {
     let a = Mat::<f32>::from_fn(m, k, |i, j| ((i * 7 + j * 3) % 13) as f32 * 0.01);
     let b = Mat::<f32>::from_fn(k, n, |i, j| ((i * 5 + j * 11) % 17) as f32 * 0.01);
@@ -116,16 +119,26 @@ fn main() {
     }
 
     let opts = EngineOptions::default();
+    // The machine's best f32 GEMM per thread count: the larger of a big
+    // square product and the engine's block shape (1 thread), and the big
+    // product on 2 threads.
+    let block = gemm_gflops(opts.gallery_block, opts.query_block, dim, Par::Seq, 20);
+    let square1 = gemm_gflops(SQUARE, SQUARE, dim, Par::Seq, 3);
+    let square2 = gemm_gflops(SQUARE, SQUARE, dim, Par::rayon(2), 5);
     println!(
-        "GEMM block {} x {} x {dim} (gallery x query), Par::Seq: {:.1} GFLOP/s",
-        opts.gallery_block,
-        opts.query_block,
-        gemm_gflops(opts.gallery_block, opts.query_block, dim, Par::Seq, 20)
+        "GEMM block {} x {} x {dim} (gallery x query), 1 thread: {block:.1} GFLOP/s",
+        opts.gallery_block, opts.query_block,
     );
     println!(
-        "GEMM 4096 x 4096 x {dim}, Par::rayon(2): {:.1} GFLOP/s (peak reference)",
-        gemm_gflops(4096, 4096, dim, Par::rayon(2), 5)
+        "GEMM {SQUARE} x {SQUARE} x {dim}: 1 thread {square1:.1}, 2 threads {square2:.1} GFLOP/s"
     );
+    let peak = |threads: usize| {
+        if threads <= 1 {
+            block.max(square1)
+        } else {
+            square2.max(block.max(square1))
+        }
+    };
     let flop = 2.0 * (nq * ng * dim) as f64;
     let mut first = None;
     for th in threads {
@@ -141,9 +154,11 @@ fn main() {
         let t = Instant::now();
         let m = evaluate(&out, None, ng, None, &RetrievalConfig::default()).unwrap();
         let eval_s = t.elapsed().as_secs_f64();
+        let eff = flop / rank_s / 1e9;
         println!(
-            "threads {th}: streaming rank {rank_s:.2} s ({:.1} GFLOP/s effective), metrics {eval_s:.3} s; R@1 {:.2} R@10 {:.2} AP {:.2}",
-            flop / rank_s / 1e9,
+            "threads {th}: streaming rank {rank_s:.2} s ({eff:.1} GFLOP/s effective, {:.0} % of the {th}-thread GEMM peak {:.1}), metrics {eval_s:.3} s; R@1 {:.2} R@10 {:.2} AP {:.2}",
+            100.0 * eff / peak(th),
+            peak(th),
             m.recall[0].value,
             m.recall[2].value,
             m.ap_sklearn

@@ -35,7 +35,7 @@ const KAPTURE_TRAJECTORY_FIELDS: usize = 9;
 const KAPTURE_RECORD_FIELDS: usize = 3;
 
 /// Pose file formats the evaluation reads.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, schemars::JsonSchema)]
 pub enum PoseFormat {
     /// `name qw qx qy qz tx ty tz`, world-to-camera.
     WorldToCamera,

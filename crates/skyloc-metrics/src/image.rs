@@ -170,7 +170,7 @@ pub fn ssim_plane(a: &[f64], b: &[f64], w: usize, h: usize, max: f64) -> Result<
 }
 
 /// SSIM results, labelled.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct SsimReport {
     /// SSIM of the BT.601 luminance.
     pub luminance: f64,

@@ -1,6 +1,8 @@
-//! Hand-written SVG line plots for evaluation reports (recall@K,
-//! accuracy vs distance, error CDFs). No dependency; the output is a
-//! deterministic, self-contained SVG 1.1 document.
+//! Line plots for evaluation reports (recall@K, accuracy vs distance,
+//! error CDFs), as a self-contained SVG 1.1 document ([`LinePlot::to_svg`])
+//! or an RGB raster in the same layout ([`LinePlot::to_rgb`], for PNG files:
+//! anti-aliased lines, text in the public-domain 8x8 bitmap font of the
+//! `font8x8` crate, so no system font is needed). Both are deterministic.
 
 use std::fmt::Write as _;
 
@@ -81,26 +83,162 @@ fn range(vals: impl Iterator<Item = f64>) -> [f64; 2] {
     [lo, hi]
 }
 
+/// Data ranges and plot-area size shared by the SVG and raster outputs.
+struct Frame {
+    xs: [f64; 2],
+    ys: [f64; 2],
+    pw: f64,
+    ph: f64,
+}
+
+impl Frame {
+    fn sx(&self, x: f64) -> f64 {
+        MARGIN_LEFT + (x - self.xs[0]) / (self.xs[1] - self.xs[0]) * self.pw
+    }
+
+    fn sy(&self, y: f64) -> f64 {
+        MARGIN_TOP + self.ph - (y - self.ys[0]) / (self.ys[1] - self.ys[0]) * self.ph
+    }
+}
+
+fn finite_point(p: &&[f64; 2]) -> bool {
+    p[0].is_finite() && p[1].is_finite()
+}
+
 impl LinePlot {
-    /// The SVG document.
-    pub fn to_svg(&self) -> String {
-        let finite = |p: &&[f64; 2]| p[0].is_finite() && p[1].is_finite();
+    fn frame(&self) -> Frame {
         let xs = range(
             self.series
                 .iter()
-                .flat_map(|s| s.points.iter().filter(finite).map(|p| p[0])),
+                .flat_map(|s| s.points.iter().filter(finite_point).map(|p| p[0])),
         );
         let ys = self.y_range.unwrap_or_else(|| {
             range(
                 self.series
                     .iter()
-                    .flat_map(|s| s.points.iter().filter(finite).map(|p| p[1])),
+                    .flat_map(|s| s.points.iter().filter(finite_point).map(|p| p[1])),
             )
         });
-        let pw = WIDTH - MARGIN_LEFT - MARGIN_RIGHT;
-        let ph = HEIGHT - MARGIN_TOP - MARGIN_BOTTOM;
-        let sx = |x: f64| MARGIN_LEFT + (x - xs[0]) / (xs[1] - xs[0]) * pw;
-        let sy = |y: f64| MARGIN_TOP + ph - (y - ys[0]) / (ys[1] - ys[0]) * ph;
+        Frame {
+            xs,
+            ys,
+            pw: WIDTH - MARGIN_LEFT - MARGIN_RIGHT,
+            ph: HEIGHT - MARGIN_TOP - MARGIN_BOTTOM,
+        }
+    }
+
+    /// A series' vertices in plot units (steps expanded, y clamped).
+    fn path(&self, f: &Frame, series: &Series) -> Vec<[f64; 2]> {
+        let mut pts = Vec::new();
+        let mut prev_y: Option<f64> = None;
+        for p in series.points.iter().filter(finite_point) {
+            let (x, y) = (f.sx(p[0]), f.sy(p[1].clamp(f.ys[0], f.ys[1])));
+            if self.steps
+                && let Some(py) = prev_y
+            {
+                pts.push([x, py]);
+            }
+            pts.push([x, y]);
+            prev_y = Some(y);
+        }
+        pts
+    }
+
+    /// The plot as an RGB raster of `(640 x 420) * scale` pixels (the SVG
+    /// layout; `scale` 2 gives 1280 x 840 with 16-pixel text). `scale` 0 is
+    /// taken as 1.
+    pub fn to_rgb(&self, scale: u32) -> RgbRaster {
+        let k = f64::from(scale.max(1));
+        let (w, h) = ((WIDTH * k) as usize, (HEIGHT * k) as usize);
+        let mut c = Canvas::new(w, h, k);
+        let f = self.frame();
+        let text = 12.0;
+        c.text(
+            &self.title,
+            MARGIN_LEFT + f.pw / 2.0,
+            22.0,
+            14.0,
+            Anchor::Middle,
+            false,
+        );
+        for i in 0..=TICKS {
+            let t = i as f64 / TICKS as f64;
+            let xv = f.xs[0] + t * (f.xs[1] - f.xs[0]);
+            let yv = f.ys[0] + t * (f.ys[1] - f.ys[0]);
+            let (x, y) = (f.sx(xv), f.sy(yv));
+            c.vline(x, MARGIN_TOP, MARGIN_TOP + f.ph, GRID_RGB);
+            c.hline(MARGIN_LEFT, MARGIN_LEFT + f.pw, y, GRID_RGB);
+            c.text(
+                &tick_label(xv),
+                x,
+                MARGIN_TOP + f.ph + 18.0,
+                text,
+                Anchor::Middle,
+                false,
+            );
+            c.text(
+                &tick_label(yv),
+                MARGIN_LEFT - 6.0,
+                y + 4.0,
+                text,
+                Anchor::End,
+                false,
+            );
+        }
+        let (l, t, r, b) = (
+            MARGIN_LEFT,
+            MARGIN_TOP,
+            MARGIN_LEFT + f.pw,
+            MARGIN_TOP + f.ph,
+        );
+        c.hline(l, r, t, INK_RGB);
+        c.hline(l, r, b, INK_RGB);
+        c.vline(l, t, b, INK_RGB);
+        c.vline(r, t, b, INK_RGB);
+        c.text(
+            &self.x_label,
+            MARGIN_LEFT + f.pw / 2.0,
+            HEIGHT - 12.0,
+            text,
+            Anchor::Middle,
+            false,
+        );
+        c.text(
+            &self.y_label,
+            20.0,
+            MARGIN_TOP + f.ph / 2.0,
+            text,
+            Anchor::Middle,
+            true,
+        );
+        for (k, series) in self.series.iter().enumerate() {
+            let colour = hex_rgb(COLOURS[k % COLOURS.len()]);
+            c.polyline(&self.path(&f, series), SERIES_WIDTH, colour);
+            let ly = MARGIN_TOP + 14.0 + 18.0 * k as f64;
+            let lx = MARGIN_LEFT + f.pw + 12.0;
+            c.polyline(&[[lx, ly], [lx + 20.0, ly]], SERIES_WIDTH, colour);
+            c.text(
+                &series.name,
+                lx + 26.0,
+                ly + 4.0,
+                text,
+                Anchor::Start,
+                false,
+            );
+        }
+        RgbRaster {
+            width: w as u32,
+            height: h as u32,
+            pixels: c.px,
+        }
+    }
+
+    /// The SVG document.
+    pub fn to_svg(&self) -> String {
+        let fr = self.frame();
+        let (xs, ys, pw, ph) = (fr.xs, fr.ys, fr.pw, fr.ph);
+        let sx = |x: f64| fr.sx(x);
+        let sy = |y: f64| fr.sy(y);
         let mut s = String::new();
         let _ = writeln!(
             s,
@@ -168,18 +306,11 @@ impl LinePlot {
         );
         for (k, series) in self.series.iter().enumerate() {
             let colour = COLOURS[k % COLOURS.len()];
-            let mut pts = Vec::new();
-            let mut prev_y: Option<f64> = None;
-            for p in series.points.iter().filter(finite) {
-                let (x, y) = (sx(p[0]), sy(p[1].clamp(ys[0], ys[1])));
-                if self.steps
-                    && let Some(py) = prev_y
-                {
-                    pts.push(format!("{x:.2},{py:.2}"));
-                }
-                pts.push(format!("{x:.2},{y:.2}"));
-                prev_y = Some(y);
-            }
+            let pts: Vec<String> = self
+                .path(&fr, series)
+                .iter()
+                .map(|p| format!("{:.2},{:.2}", p[0], p[1]))
+                .collect();
             let _ = writeln!(
                 s,
                 r#"<polyline fill="none" stroke="{colour}" stroke-width="2" points="{}"/>"#,
@@ -202,6 +333,190 @@ impl LinePlot {
         }
         s.push_str("</svg>\n");
         s
+    }
+}
+
+/// An 8-bit RGB raster, row-major, 3 bytes per pixel.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RgbRaster {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// `width * height * 3` bytes.
+    pub pixels: Vec<u8>,
+}
+
+/// Glyph cell of the bitmap font, pixels at scale 1.
+const GLYPH_PX: f64 = 8.0;
+/// Grid colour.
+const GRID_RGB: [u8; 3] = [0xdd, 0xdd, 0xdd];
+/// Text and frame colour.
+const INK_RGB: [u8; 3] = [0, 0, 0];
+/// Series line width in plot units.
+const SERIES_WIDTH: f64 = 2.0;
+
+fn hex_rgb(c: &str) -> [u8; 3] {
+    let v = u32::from_str_radix(c.trim_start_matches('#'), 16).unwrap_or(0);
+    [(v >> 16) as u8, (v >> 8) as u8, v as u8]
+}
+
+/// Horizontal text anchor.
+#[derive(Clone, Copy)]
+enum Anchor {
+    Start,
+    Middle,
+    End,
+}
+
+struct Canvas {
+    w: usize,
+    h: usize,
+    scale: f64,
+    px: Vec<u8>,
+}
+
+impl Canvas {
+    fn new(w: usize, h: usize, scale: f64) -> Self {
+        Self {
+            w,
+            h,
+            scale,
+            px: vec![u8::MAX; w * h * 3],
+        }
+    }
+
+    fn blend(&mut self, x: usize, y: usize, rgb: [u8; 3], alpha: f64) {
+        if x >= self.w || y >= self.h || alpha <= 0.0 {
+            return;
+        }
+        let a = alpha.min(1.0);
+        let i = (y * self.w + x) * 3;
+        for (c, v) in rgb.iter().enumerate() {
+            let old = f64::from(self.px[i + c]);
+            self.px[i + c] = (old + (f64::from(*v) - old) * a).round() as u8;
+        }
+    }
+
+    /// A polyline of `width` plot units in `rgb`, anti-aliased: each pixel
+    /// takes the largest coverage over the segments (no double blending at
+    /// the joints). Points in plot units.
+    fn polyline(&mut self, pts: &[[f64; 2]], width: f64, rgb: [u8; 3]) {
+        let r = 0.5 * width * self.scale;
+        let mut cover: std::collections::BTreeMap<(usize, usize), f64> = Default::default();
+        let pix: Vec<[f64; 2]> = pts
+            .iter()
+            .map(|p| [p[0] * self.scale, p[1] * self.scale])
+            .collect();
+        let segs: Vec<([f64; 2], [f64; 2])> = match pix.as_slice() {
+            [] => Vec::new(),
+            [p] => vec![(*p, *p)],
+            _ => pix.windows(2).map(|w| (w[0], w[1])).collect(),
+        };
+        for (a, b) in segs {
+            let x0 = (a[0].min(b[0]) - r - 1.0).floor().max(0.0) as usize;
+            let x1 = ((a[0].max(b[0]) + r + 1.0).ceil().max(0.0) as usize).min(self.w);
+            let y0 = (a[1].min(b[1]) - r - 1.0).floor().max(0.0) as usize;
+            let y1 = ((a[1].max(b[1]) + r + 1.0).ceil().max(0.0) as usize).min(self.h);
+            let d = [b[0] - a[0], b[1] - a[1]];
+            let len2 = d[0] * d[0] + d[1] * d[1];
+            for y in y0..y1 {
+                for x in x0..x1 {
+                    let c = [x as f64 + 0.5, y as f64 + 0.5];
+                    let t = if len2 > 0.0 {
+                        (((c[0] - a[0]) * d[0] + (c[1] - a[1]) * d[1]) / len2).clamp(0.0, 1.0)
+                    } else {
+                        0.0
+                    };
+                    let q = [a[0] + t * d[0] - c[0], a[1] + t * d[1] - c[1]];
+                    let dist = (q[0] * q[0] + q[1] * q[1]).sqrt();
+                    let cov = (r + 0.5 - dist).clamp(0.0, 1.0);
+                    if cov > 0.0 {
+                        let e = cover.entry((y, x)).or_insert(0.0);
+                        *e = e.max(cov);
+                    }
+                }
+            }
+        }
+        for ((y, x), cov) in cover {
+            self.blend(x, y, rgb, cov);
+        }
+    }
+
+    /// A 1-pixel axis-parallel line (grid, frame), crisp.
+    fn hline(&mut self, x0: f64, x1: f64, y: f64, rgb: [u8; 3]) {
+        let yy = (y * self.scale).floor() as usize;
+        let (a, b) = (
+            (x0 * self.scale) as usize,
+            (x1 * self.scale).ceil() as usize,
+        );
+        for x in a..=b.min(self.w.saturating_sub(1)) {
+            self.blend(x, yy, rgb, 1.0);
+        }
+    }
+
+    fn vline(&mut self, x: f64, y0: f64, y1: f64, rgb: [u8; 3]) {
+        let xx = (x * self.scale).floor() as usize;
+        let (a, b) = (
+            (y0 * self.scale) as usize,
+            (y1 * self.scale).ceil() as usize,
+        );
+        for y in a..=b.min(self.h.saturating_sub(1)) {
+            self.blend(xx, y, rgb, 1.0);
+        }
+    }
+
+    /// Text with its baseline at `y` (plot units), glyphs `size` plot units
+    /// tall; `vertical` turns it 90 degrees counter-clockwise about (x, y).
+    fn text(&mut self, s: &str, x: f64, y: f64, size: f64, anchor: Anchor, vertical: bool) {
+        let k = (size * self.scale / GLYPH_PX).round().max(1.0) as usize;
+        let adv = GLYPH_PX as usize * k;
+        let n = s.chars().count();
+        let width = (n * adv) as f64;
+        let start = match anchor {
+            Anchor::Start => 0.0,
+            Anchor::Middle => -0.5 * width,
+            Anchor::End => -width,
+        };
+        let (ox, oy) = (x * self.scale, y * self.scale);
+        for (i, ch) in s.chars().enumerate() {
+            let glyph = glyph(ch);
+            for (row, bits) in glyph.iter().enumerate() {
+                for col in 0..8 {
+                    if bits >> col & 1 == 0 {
+                        continue;
+                    }
+                    for dy in 0..k {
+                        for dx in 0..k {
+                            // along the text (u) and down from its top (v)
+                            let u = start + (i * adv + col * k + dx) as f64;
+                            let v = (row * k + dy) as f64 - (adv as f64 * 0.8);
+                            let (px, py) = if vertical {
+                                (ox + v, oy - u)
+                            } else {
+                                (ox + u, oy + v)
+                            };
+                            if px >= 0.0 && py >= 0.0 {
+                                self.blend(px as usize, py as usize, INK_RGB, 1.0);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The 8x8 glyph of a character (rows top to bottom, bit 0 leftmost);
+/// characters outside ASCII and Latin-1 print as `?`.
+fn glyph(c: char) -> [u8; 8] {
+    use font8x8::legacy::{BASIC_LEGACY, LATIN_LEGACY};
+    let u = c as usize;
+    let fallback = BASIC_LEGACY[usize::from(b'?')];
+    match u {
+        0..=0x7f => BASIC_LEGACY[u],
+        0xa0..=0xff => LATIN_LEGACY[u - 0xa0],
+        _ => fallback,
     }
 }
 
@@ -255,5 +570,48 @@ mod tests {
         let want = format!("points=\"{x1:.2},{y1:.2} {x2:.2},{MARGIN_TOP:.2}\"");
         assert!(s.contains(&want), "{s}");
         assert_eq!(s.matches("<polyline").count(), 1);
+    }
+
+    #[test]
+    fn raster_draws_the_svg_layout() {
+        let p = LinePlot {
+            title: "R@K".into(),
+            x_label: "K".into(),
+            y_label: "recall (%)".into(),
+            y_range: Some([0.0, 100.0]),
+            steps: false,
+            series: vec![Series {
+                name: "all".into(),
+                points: vec![[1.0, 0.0], [10.0, 100.0]],
+            }],
+        };
+        let r = p.to_rgb(2);
+        assert_eq!((r.width, r.height), (1280, 840));
+        assert_eq!(r.pixels.len(), 1280 * 840 * 3);
+        let at = |x: f64, y: f64| {
+            let i = ((2.0 * y) as usize * 1280 + (2.0 * x) as usize) * 3;
+            [r.pixels[i], r.pixels[i + 1], r.pixels[i + 2]]
+        };
+        let blue = hex_rgb(COLOURS[0]);
+        // The diagonal's midpoint is the series colour; off the line, white.
+        let (x0, y0) = (MARGIN_LEFT, HEIGHT - MARGIN_BOTTOM);
+        let (x1, y1) = (WIDTH - MARGIN_RIGHT, MARGIN_TOP);
+        assert_eq!(at((x0 + x1) / 2.0, (y0 + y1) / 2.0), blue);
+        assert_eq!(at((x0 + x1) / 2.0 + 40.0, (y0 + y1) / 2.0 + 40.0), [255; 3]);
+        // The frame's corner is ink, the title row has ink, the margin none.
+        assert_eq!(at(MARGIN_LEFT, MARGIN_TOP), INK_RGB);
+        let row = |y: usize| (0..1280).any(|x| r.pixels[(y * 1280 + x) * 3] < 128);
+        assert!((30..46).any(row), "title drawn");
+        assert!(!(0..10).any(row), "top margin blank");
+        // Deterministic.
+        assert_eq!(p.to_rgb(2), r);
+    }
+
+    #[test]
+    fn glyphs_cover_ascii_and_latin1() {
+        assert_eq!(glyph('?'), glyph('\u{2264}'));
+        assert_ne!(glyph('A'), glyph('B'));
+        assert_ne!(glyph('\u{b0}'), [0; 8], "degree sign");
+        assert_eq!(hex_rgb("#1f77b4"), [0x1f, 0x77, 0xb4]);
     }
 }

@@ -28,7 +28,7 @@ pub const MISSING_ROTATION_DEG: f64 = 180.0;
 const FIELDS_PER_LINE: usize = 8;
 
 /// What the last three numbers of a pose line are.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, schemars::JsonSchema)]
 pub enum PoseFileKind {
     /// `t` of the world-to-camera pose (hloc / benchmark submission format).
     WorldToCamera,
@@ -144,11 +144,12 @@ pub fn read_poses(path: &Path, kind: PoseFileKind) -> Result<PoseSet> {
 }
 
 /// Errors of one query.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct PoseError {
     /// Image name.
     pub name: String,
-    /// Position error (m); infinity when missing.
+    /// Position error (m); infinity when missing (null in JSON).
+    #[schemars(with = "Option<f64>")]
     pub position_m: f64,
     /// Rotation error (deg); 180 when missing.
     pub rotation_deg: f64,
@@ -241,7 +242,7 @@ pub fn pose_errors(gt: &PoseSet, est: &PoseSet) -> Result<Vec<PoseError>> {
 }
 
 /// A (metres, degrees) threshold.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct Threshold {
     /// Position bound (m).
     pub meters: f64,
@@ -250,7 +251,7 @@ pub struct Threshold {
 }
 
 /// How errors are compared with thresholds.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, schemars::JsonSchema)]
 pub enum Comparison {
     /// `error < bound` (hloc).
     Strict,
@@ -326,7 +327,7 @@ pub fn parse_thresholds(s: &str) -> Result<Vec<Threshold>> {
 }
 
 /// Recall at one threshold.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct ThresholdRecall {
     /// The threshold.
     pub threshold: Threshold,
@@ -335,7 +336,7 @@ pub struct ThresholdRecall {
 }
 
 /// Localisation metrics of a set of queries.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct PoseMetrics {
     /// Queries (ground-truth images).
     pub queries: usize,
@@ -345,13 +346,21 @@ pub struct PoseMetrics {
     pub comparison: Comparison,
     /// Recall per threshold (percent of all queries).
     pub recall: Vec<ThresholdRecall>,
-    /// Median position error over all queries (missing = infinity).
+    /// Median position error over all queries (missing = infinity; null in
+    /// JSON when not finite).
+    #[schemars(with = "Option<f64>")]
     pub median_position_m: f64,
-    /// Median rotation error over all queries (missing = 180).
+    /// Median rotation error over all queries (missing = 180; NaN, null in
+    /// JSON, without queries).
+    #[schemars(with = "Option<f64>")]
     pub median_rotation_deg: f64,
-    /// Median position error over localised queries (NaN when none).
+    /// Median position error over localised queries (NaN when none; null
+    /// in JSON).
+    #[schemars(with = "Option<f64>")]
     pub median_position_localized_m: f64,
-    /// Median rotation error over localised queries (NaN when none).
+    /// Median rotation error over localised queries (NaN when none; null
+    /// in JSON).
+    #[schemars(with = "Option<f64>")]
     pub median_rotation_localized_deg: f64,
 }
 
@@ -429,7 +438,7 @@ pub fn read_condition_map(path: &Path) -> Result<HashMap<String, String>> {
 }
 
 /// Pooled and per-condition metrics.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct ConditionMetrics {
     /// All queries.
     pub all: PoseMetrics,

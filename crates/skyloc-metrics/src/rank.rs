@@ -23,7 +23,7 @@ use crate::error::read_text;
 use crate::{Error, Result};
 
 /// Accuracies of one method: `values[condition][threshold]` (percent).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct MethodRow {
     /// Method name.
     pub name: String,
@@ -32,7 +32,7 @@ pub struct MethodRow {
 }
 
 /// A leaderboard.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct Leaderboard {
     /// Condition names.
     pub conditions: Vec<String>,
@@ -105,6 +105,100 @@ pub fn read_leaderboard_csv(path: &Path) -> Result<Leaderboard> {
     };
     lb.check()?;
     Ok(lb)
+}
+
+/// Parses a leaderboard published as a Markdown pipe table, the layout of
+/// the long-term visual localisation benchmark and of seed 004:
+///
+/// ```text
+/// Method | Day | Night |
+/// ---|---|---|
+/// distance [m] | 0.25/0.50/5.0 | 0.25/0.50/5.0 |
+/// Method 1 | 90.9/96.7/99.5 | 78.5/91.1/98.4 |
+/// ```
+///
+/// The first row whose first cell is `Method` (any case) names the
+/// conditions; the separator and rows whose cells are not all
+/// `/`-separated numbers (threshold rows) are skipped; the table ends at a
+/// blank line or at the next header row after data. Errors name the line.
+pub fn parse_leaderboard_markdown(path: &Path, text: &str) -> Result<Leaderboard> {
+    let mut conditions: Option<Vec<String>> = None;
+    let mut methods: Vec<MethodRow> = Vec::new();
+    let split = |l: &str| -> Vec<String> {
+        let t = l.trim().trim_start_matches('|').trim_end_matches('|');
+        t.split('|').map(|c| c.trim().to_string()).collect()
+    };
+    for (i, raw) in text.lines().enumerate() {
+        let l = raw.trim();
+        if l.is_empty() || !l.contains('|') {
+            if methods.is_empty() {
+                continue;
+            }
+            break;
+        }
+        let f = split(l);
+        let first = f.first().map(String::as_str).unwrap_or("");
+        if first.eq_ignore_ascii_case("method") {
+            if !methods.is_empty() {
+                break;
+            }
+            let c: Vec<String> = f.into_iter().skip(1).filter(|c| !c.is_empty()).collect();
+            if c.is_empty() {
+                return Err(Error::line(path, i + 1, "header row names no condition"));
+            }
+            conditions = Some(c);
+            continue;
+        }
+        let Some(conds) = &conditions else { continue };
+        let cells: Vec<&String> = f.iter().skip(1).take(conds.len()).collect();
+        let parsed: Option<Vec<Vec<f64>>> = cells
+            .iter()
+            .map(|c| {
+                c.split('/')
+                    .map(|v| v.trim().parse::<f64>().ok().filter(|x| x.is_finite()))
+                    .collect::<Option<Vec<f64>>>()
+            })
+            .collect();
+        match parsed {
+            Some(values) if values.len() == conds.len() && !first.is_empty() => {
+                if methods.iter().any(|m| m.name == first) {
+                    return Err(Error::line(
+                        path,
+                        i + 1,
+                        format!("duplicate method '{first}'"),
+                    ));
+                }
+                methods.push(MethodRow {
+                    name: first.to_string(),
+                    values,
+                });
+            }
+            // the separator row, rows with text cells
+            _ => continue,
+        }
+    }
+    // Threshold rows parse as numbers: drop the rows named like one.
+    methods.retain(|m| !is_threshold_row(&m.name));
+    let lb = Leaderboard {
+        conditions: conditions
+            .ok_or_else(|| Error::file(path, "no 'Method | condition | ...' header row"))?,
+        methods,
+    };
+    lb.check().map_err(|e| Error::file(path, e.to_string()))?;
+    Ok(lb)
+}
+
+/// Rows of a published table that give the thresholds, not a method.
+fn is_threshold_row(name: &str) -> bool {
+    let n = name.to_ascii_lowercase();
+    ["distance", "orient", "threshold"]
+        .iter()
+        .any(|k| n.starts_with(k))
+}
+
+/// Reads [`parse_leaderboard_markdown`] from a file.
+pub fn read_leaderboard_markdown(path: &Path) -> Result<Leaderboard> {
+    parse_leaderboard_markdown(path, &read_text(path)?)
 }
 
 impl Leaderboard {
@@ -189,7 +283,7 @@ pub fn balance(m: &MethodRow) -> (f64, f64) {
 }
 
 /// Methods sharing a rank.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct RankGroup {
     /// 1-based rank (competition ranking: 1, 2, 2, 4).
     pub rank: usize,
@@ -198,7 +292,7 @@ pub struct RankGroup {
 }
 
 /// Base and tie-broken rankings of one scoring method.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct Ranking {
     /// "copeland" or "borda".
     pub method: String,
@@ -348,6 +442,77 @@ mod tests {
         // ICB both 0; CCB: E 10, F 20 -> E first.
         assert_eq!(r[0].balanced[0].methods, vec!["E".to_string()]);
         assert_eq!(r[0].balanced[1].rank, 2);
+    }
+
+    const SEED_TABLE_HEAD: &str = "Method | Day | Night |\n---|---|---|\ndistance [m] | 0.25/0.50/5.0 | 0.25/0.50/5.0 |\norient. [deg] | 2/5/10 | 2/5/10 |\n";
+
+    #[test]
+    fn markdown_tables_parse_like_published() {
+        let text = format!(
+            "intro line\n\n{SEED_TABLE_HEAD}A | 90.9/96.7/99.5 | 78.5/91.1/98.4 |\nB | 0.0/0.0/0.0 | 71.2/86.9/97.9 |\n\nRank | Method |\n"
+        );
+        let lb = parse_leaderboard_markdown(Path::new("t.md"), &text).unwrap();
+        assert_eq!(lb.conditions, vec!["Day", "Night"]);
+        assert_eq!(lb.methods.len(), 2);
+        assert_eq!(
+            lb.methods[1].values,
+            vec![vec![0.0, 0.0, 0.0], vec![71.2, 86.9, 97.9]]
+        );
+        let bad = format!("{SEED_TABLE_HEAD}A | 1/2/3 | 4/5/6 |\nA | 1/2/3 | 4/5/6 |\n");
+        let e = parse_leaderboard_markdown(Path::new("t.md"), &bad)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("t.md:6") && e.contains("duplicate"), "{e}");
+        let ragged = format!("{SEED_TABLE_HEAD}A | 1/2/3 | 4/5/6 |\nB | 1/2 | 4/5/6 |\n");
+        let e = parse_leaderboard_markdown(Path::new("t.md"), &ragged)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("t.md") && e.contains("shape"), "{e}");
+        let e = parse_leaderboard_markdown(Path::new("t.md"), "A | 1 |\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("header"), "{e}");
+    }
+
+    /// Seed 004's 15-method day/night table (read from `../shared/seeds`
+    /// when present): identical rows stay tied in every ranking, and the
+    /// balance tie-break orders Method 4 before Method 3, as the seed's
+    /// improved ranking does. docs/METRICS.md compares the rest.
+    #[test]
+    fn seed_fifteen_method_table() {
+        let seed = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../../shared/seeds/004_921b765fbeffcce0.txt");
+        let Ok(text) = std::fs::read_to_string(&seed) else {
+            eprintln!("skipped: {} not found", seed.display());
+            return;
+        };
+        let start = text.find("Method | Day | Night |").unwrap();
+        let lb = parse_leaderboard_markdown(&seed, &text[start..]).unwrap();
+        assert_eq!(lb.methods.len(), 15);
+        let rankings = rank(&lb).unwrap();
+        let group_of = |g: &[RankGroup], m: &str| {
+            g.iter()
+                .position(|x| x.methods.iter().any(|n| n == m))
+                .unwrap()
+        };
+        for r in &rankings {
+            for g in [&r.base, &r.balanced] {
+                assert_eq!(
+                    group_of(g, "Method 10"),
+                    group_of(g, "Method 11"),
+                    "{}",
+                    r.method
+                );
+                assert_eq!(g[0].methods, vec!["Method 1"], "{}", r.method);
+            }
+        }
+        let cop = &rankings[0];
+        assert_eq!(cop.method, "copeland");
+        assert_eq!(
+            group_of(&cop.base, "Method 3"),
+            group_of(&cop.base, "Method 4")
+        );
+        assert!(group_of(&cop.balanced, "Method 4") < group_of(&cop.balanced, "Method 3"));
     }
 
     #[test]

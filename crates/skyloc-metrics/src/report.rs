@@ -51,9 +51,21 @@ fn conventions_header(c: &Conventions) -> String {
     s
 }
 
+/// The labelled breakdown rows of a report: altitude bands ("height
+/// 100-200"), then zoom levels of the best positive ("zoom 4").
+pub fn breakdown_rows(r: &RetrievalReport) -> Vec<(String, &RetrievalMetrics)> {
+    let mut rows: Vec<(String, &RetrievalMetrics)> = r
+        .by_altitude
+        .iter()
+        .map(|(label, m)| (format!("height {label}"), m))
+        .collect();
+    rows.extend(r.by_zoom.iter().map(|(z, m)| (format!("zoom {z}"), m)));
+    rows
+}
+
 /// The whole retrieval report as Markdown: conventions, the Table-2 row,
 /// the extra columns (correct R@top1%, AP in the University-1652 form,
-/// Dis@3/5), and the altitude breakdown.
+/// Dis@3/5), and the altitude and zoom breakdowns.
 pub fn retrieval_markdown(title: &str, r: &RetrievalReport) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "## {title}\n");
@@ -66,8 +78,8 @@ pub fn retrieval_markdown(title: &str, r: &RetrievalReport) -> String {
     let _ = writeln!(s, "| | {} |", GTA_TABLE_COLUMNS.join(" | "));
     let _ = writeln!(s, "|---|{}", "---|".repeat(GTA_TABLE_COLUMNS.len()));
     let _ = writeln!(s, "{}", gta_table_row("all", &r.all));
-    for (label, m) in &r.by_altitude {
-        let _ = writeln!(s, "{}", gta_table_row(&format!("height {label}"), m));
+    for (label, m) in breakdown_rows(r) {
+        let _ = writeln!(s, "{}", gta_table_row(&label, m));
     }
     let _ = writeln!(
         s,
@@ -89,8 +101,8 @@ pub fn retrieval_markdown(title: &str, r: &RetrievalReport) -> String {
         )
     };
     let _ = writeln!(s, "{}", extra("all", &r.all));
-    for (label, m) in &r.by_altitude {
-        let _ = writeln!(s, "{}", extra(&format!("height {label}"), m));
+    for (label, m) in breakdown_rows(r) {
+        let _ = writeln!(s, "{}", extra(&label, m));
     }
     s
 }

@@ -72,7 +72,7 @@ pub fn fill_sequence(vehicle: &[Option<Pose>]) -> Vec<Option<Pose>> {
 }
 
 /// Route shape of the simulation.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, schemars::JsonSchema)]
 pub enum Route {
     /// Straight line along world x.
     Straight,
@@ -82,7 +82,7 @@ pub enum Route {
 
 /// Simulation set-up (defaults = the seed's: 1.5 m cameras, 0.5 m spacing,
 /// 70 % per-camera success).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct RigSimConfig {
     /// Acquisition points.
     pub points: usize,
@@ -117,7 +117,7 @@ impl Default for RigSimConfig {
 }
 
 /// One row of the simulation table.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct RigSimRow {
     /// Route.
     pub route: Route,

@@ -27,7 +27,7 @@ pub fn median(v: &[f64]) -> Option<f64> {
 }
 
 /// Summary statistics of per-frame errors.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct ErrorStats {
     /// Number of values.
     pub count: usize,
@@ -43,7 +43,9 @@ pub struct ErrorStats {
     pub max: f64,
     /// Population standard deviation (divide by n; numpy's default `ddof=0`).
     pub std_population: f64,
-    /// Sample standard deviation (divide by n-1; NaN for one value).
+    /// Sample standard deviation (divide by n-1; NaN for one value, null
+    /// in JSON).
+    #[schemars(with = "Option<f64>")]
     pub std_sample: f64,
 }
 
@@ -135,7 +137,7 @@ pub fn umeyama(src: &[[f64; 3]], dst: &[[f64; 3]], with_scale: bool) -> Result<S
 }
 
 /// Absolute trajectory error.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct Ate {
     /// The alignment applied to the estimate.
     pub scale: f64,
@@ -165,7 +167,7 @@ pub fn ate(gt: &[[f64; 3]], est: &[[f64; 3]], with_scale: bool) -> Result<(Sim3,
 }
 
 /// Relative pose error over a frame gap.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct Rpe {
     /// Frame gap.
     pub delta: usize,

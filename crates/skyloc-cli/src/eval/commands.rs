@@ -17,8 +17,8 @@ use skyloc_metrics::pose::{
 use skyloc_metrics::retrieval::io::{parse_gta_tile_name, read_names, read_pairs};
 use skyloc_metrics::retrieval::metrics::{SDM_SCALE_PER_DEGREE, SDM_SCALE_PER_METRE};
 use skyloc_metrics::retrieval::{
-    EngineOptions, GalleryLocations, GtaInputs, RetrievalConfig, RetrievalMetrics, RetrievalSource,
-    evaluate_gta,
+    DistanceKind, EngineOptions, GalleryLocations, GtaInputs, RetrievalConfig, RetrievalMetrics,
+    RetrievalSource, evaluate_gta,
 };
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -86,9 +86,20 @@ pub struct RetrievalArgs {
     /// Gallery locations: auto, gta, none.
     #[arg(long, value_enum, default_value_t = LocationsArg::Auto)]
     pub locations: LocationsArg,
-    /// Gallery locations from a `name,x,y` CSV (overrides --locations).
-    #[arg(long, value_name = "CSV")]
+    /// Gallery locations from a `name,x,y` CSV (overrides --locations;
+    /// `x,y` = lon,lat with --geodesic).
+    #[arg(long, value_name = "CSV", conflicts_with = "tiles")]
     pub locations_csv: Option<PathBuf>,
+    /// Gallery locations and zoom levels from a skyloc-dataset tile index
+    /// (`DS/tiles.json`, any tile scheme, UAV-VisLoc included; overrides
+    /// --locations).
+    #[arg(long, value_name = "TILES_JSON")]
+    pub tiles: Option<PathBuf>,
+    /// Distances in WGS-84 geodesic metres between lon/lat (UAV-VisLoc):
+    /// queries from `drone_loc_lat_lon`, tiles from the index's
+    /// `center_lon_lat` (or a lon,lat CSV).
+    #[arg(long)]
+    pub geodesic: bool,
     /// Altitude band edges for the per-band breakdown, e.g. 150,250.
     #[arg(long, value_delimiter = ',')]
     pub altitude_edges: Vec<f64>,
@@ -137,14 +148,16 @@ fn retrieval_inputs(a: &RetrievalArgs) -> anyhow::Result<GtaInputs> {
             ));
         }
     };
-    let gallery_locations = match (&a.locations_csv, a.locations) {
-        (Some(csv), _) => GalleryLocations::Csv(csv.clone()),
-        (None, LocationsArg::Gta) => GalleryLocations::GtaTileNames,
-        (None, LocationsArg::None) => GalleryLocations::None,
-        (None, LocationsArg::Auto) => {
+    let gallery_locations = match (&a.tiles, &a.locations_csv, a.locations) {
+        (Some(tiles), _, _) => GalleryLocations::TileIndex(tiles.clone()),
+        (None, Some(csv), _) => GalleryLocations::Csv(csv.clone()),
+        (None, None, LocationsArg::Gta) => GalleryLocations::GtaTileNames,
+        (None, None, LocationsArg::None) => GalleryLocations::None,
+        (None, None, LocationsArg::Auto) => {
             let names = read_names(&a.gallery_names)?;
             let tiles = !names.is_empty() && names.iter().all(|n| parse_gta_tile_name(n).is_some());
-            let located = tiles
+            let located = !a.geodesic
+                && tiles
                 && read_pairs(&a.pairs)?
                     .iter()
                     .filter(|r| !r.pair_pos_sate_img_list.is_empty())
@@ -165,11 +178,16 @@ fn retrieval_inputs(a: &RetrievalArgs) -> anyhow::Result<GtaInputs> {
         source,
         gallery_locations,
         altitude_edges: a.altitude_edges.clone(),
+        distance: if a.geodesic {
+            DistanceKind::Geodesic
+        } else {
+            DistanceKind::Planar
+        },
     })
 }
 
 /// What the retrieval report serialises.
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, schemars::JsonSchema)]
 struct RetrievalJson<'a> {
     inputs: BTreeMap<&'static str, String>,
     config: &'a RetrievalConfig,
@@ -231,6 +249,7 @@ pub fn retrieval(a: &RetrievalArgs) -> anyhow::Result<Report> {
             "GTA-UAV tile centres from tile names, metre frame (0.45 m per satellite pixel)".into()
         }
         GalleryLocations::Csv(p) => format!("CSV {}", p.display()),
+        GalleryLocations::TileIndex(p) => format!("tile index {}", p.display()),
     };
     let mut md = skyloc_metrics::report::retrieval_markdown(&a.title, &r);
     let _ = writeln!(
@@ -239,13 +258,10 @@ pub fn retrieval(a: &RetrievalArgs) -> anyhow::Result<Report> {
     );
     let mut plots = Vec::new();
     let mut series = vec![recall_series("all", &r.all)];
-    series.extend(
-        r.by_altitude
-            .iter()
-            .map(|(k, m)| recall_series(&format!("height {k}"), m)),
-    );
+    let rows = skyloc_metrics::report::breakdown_rows(&r);
+    series.extend(rows.iter().map(|(label, m)| recall_series(label, m)));
     plots.push((
-        "recall_at_k.svg".to_string(),
+        "recall_at_k".to_string(),
         LinePlot {
             title: format!("{}: Recall@K", a.title),
             x_label: "K".into(),
@@ -253,8 +269,7 @@ pub fn retrieval(a: &RetrievalArgs) -> anyhow::Result<Report> {
             y_range: Some([0.0, 100.0]),
             steps: false,
             series,
-        }
-        .to_svg(),
+        },
     ));
     if let Some(sp) = &r.all.spatial {
         let mut series = vec![Series {
@@ -265,10 +280,10 @@ pub fn retrieval(a: &RetrievalArgs) -> anyhow::Result<Report> {
                 .map(|p| [p.threshold, p.percent])
                 .collect(),
         }];
-        for (k, m) in &r.by_altitude {
+        for (label, m) in &rows {
             if let Some(s) = &m.spatial {
                 series.push(Series {
-                    name: format!("height {k}"),
+                    name: label.clone(),
                     points: s
                         .accuracy_vs_distance
                         .iter()
@@ -278,7 +293,7 @@ pub fn retrieval(a: &RetrievalArgs) -> anyhow::Result<Report> {
             }
         }
         plots.push((
-            "accuracy_vs_distance.svg".to_string(),
+            "accuracy_vs_distance".to_string(),
             LinePlot {
                 title: format!("{}: accuracy vs distance (Dis@1 < t)", a.title),
                 x_label: "t (location units)".into(),
@@ -286,8 +301,7 @@ pub fn retrieval(a: &RetrievalArgs) -> anyhow::Result<Report> {
                 y_range: Some([0.0, 100.0]),
                 steps: false,
                 series,
-            }
-            .to_svg(),
+            },
         ));
     }
     let inputs_json: BTreeMap<&'static str, String> = [
@@ -442,7 +456,7 @@ fn thresholds_of(preset_name: &str, custom: Option<&str>) -> anyhow::Result<Vec<
     Ok(th)
 }
 
-fn cdf_plot(title: &str, x_label: &str, series: Vec<Series>) -> String {
+fn cdf_plot(title: &str, x_label: &str, series: Vec<Series>) -> LinePlot {
     LinePlot {
         title: title.to_string(),
         x_label: x_label.to_string(),
@@ -451,10 +465,9 @@ fn cdf_plot(title: &str, x_label: &str, series: Vec<Series>) -> String {
         steps: true,
         series,
     }
-    .to_svg()
 }
 
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, schemars::JsonSchema)]
 struct PoseJson<'a> {
     gt: String,
     est: String,
@@ -523,7 +536,7 @@ pub fn pose(a: &PoseArgs) -> anyhow::Result<Report> {
     // denominator.
     let plots = vec![
         (
-            "position_error_cdf.svg".to_string(),
+            "position_error_cdf".to_string(),
             cdf_plot(
                 "Position error CDF (missing = failure)",
                 "position error (m)",
@@ -537,7 +550,7 @@ pub fn pose(a: &PoseArgs) -> anyhow::Result<Report> {
             ),
         ),
         (
-            "rotation_error_cdf.svg".to_string(),
+            "rotation_error_cdf".to_string(),
             cdf_plot(
                 "Rotation error CDF (missing = failure)",
                 "rotation error (deg)",
@@ -605,7 +618,7 @@ pub struct RigSimArgs {
     pub output: OutputArgs,
 }
 
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, schemars::JsonSchema)]
 struct RigSimJson<'a> {
     config: &'a skyloc_metrics::rig::RigSimConfig,
     thresholds: &'a [Threshold],
@@ -698,8 +711,10 @@ pub fn rig_sim(a: &RigSimArgs) -> anyhow::Result<Report> {
 /// `skyloc eval rank`.
 #[derive(Debug, Clone, Args)]
 pub struct RankArgs {
-    /// Leaderboard: CSV `method,condition,v1,v2,...` or JSON
-    /// `{"conditions": [..], "methods": [{"name": .., "values": [[..], ..]}]}`.
+    /// Leaderboard: CSV `method,condition,v1,v2,...`, JSON
+    /// `{"conditions": [..], "methods": [{"name": .., "values": [[..], ..]}]}`,
+    /// or a published Markdown pipe table (`.md` / `.txt`: `Method | Day |
+    /// Night |` header, `a/b/c` cells, threshold rows skipped).
     #[arg(long)]
     pub leaderboard: PathBuf,
     #[command(flatten)]
@@ -723,9 +738,13 @@ struct MethodJson {
 }
 
 fn read_leaderboard(path: &Path) -> anyhow::Result<skyloc_metrics::rank::Leaderboard> {
-    use skyloc_metrics::rank::{Leaderboard, MethodRow, read_leaderboard_csv};
-    if skyloc_core::fsutil::extension_lower(path) != "json" {
-        return Ok(read_leaderboard_csv(path)?);
+    use skyloc_metrics::rank::{
+        Leaderboard, MethodRow, read_leaderboard_csv, read_leaderboard_markdown,
+    };
+    match skyloc_core::fsutil::extension_lower(path).as_str() {
+        "json" => {}
+        "md" | "txt" => return Ok(read_leaderboard_markdown(path)?),
+        _ => return Ok(read_leaderboard_csv(path)?),
     }
     let text = skyloc_core::fsutil::read_text(path)?;
     let lb: LeaderboardJson = serde_json::from_str(&text).map_err(|e| {
@@ -803,11 +822,6 @@ pub fn rank(a: &RankArgs) -> anyhow::Result<Report> {
         md.push('\n');
         md.push_str(&ranking_markdown(r));
     }
-    #[derive(Serialize)]
-    struct RankJson<'a> {
-        leaderboard: &'a skyloc_metrics::rank::Leaderboard,
-        rankings: &'a [skyloc_metrics::rank::Ranking],
-    }
     Report::new(
         "rank",
         md,
@@ -817,6 +831,60 @@ pub fn rank(a: &RankArgs) -> anyhow::Result<Report> {
         },
     )
 }
+
+/// What the rank report serialises.
+#[derive(Debug, Serialize, schemars::JsonSchema)]
+struct RankJson<'a> {
+    leaderboard: &'a skyloc_metrics::rank::Leaderboard,
+    rankings: &'a [skyloc_metrics::rank::Ranking],
+}
+
+// ---------------------------------------------------------------- schemas
+
+/// The JSON Schema (draft 2020-12) of a subcommand's report (`retrieval`,
+/// `pose`, `rig-sim`, `rank`, `stats`, `image`), `None` for another name.
+/// The report's `command` field is part of it, as a constant.
+pub fn report_schema(command: &str) -> Option<serde_json::Value> {
+    let schema = match command {
+        "retrieval" => schemars::schema_for!(RetrievalJson<'static>),
+        "pose" => schemars::schema_for!(PoseJson<'static>),
+        "rig-sim" => schemars::schema_for!(RigSimJson<'static>),
+        "rank" => schemars::schema_for!(RankJson<'static>),
+        "stats" => schemars::schema_for!(StatsJson),
+        "image" => schemars::schema_for!(ImageJson),
+        _ => return None,
+    };
+    let mut v = schema.to_value();
+    if let Some(obj) = v.as_object_mut() {
+        obj.insert(
+            "$id".into(),
+            format!("{SCHEMA_BASE}eval-{command}.schema.json").into(),
+        );
+        obj.insert(
+            "title".into(),
+            format!("skyloc eval {command} report").into(),
+        );
+        if let Some(props) = obj.get_mut("properties").and_then(|p| p.as_object_mut()) {
+            props.insert(
+                "command".into(),
+                serde_json::json!({ "const": command, "description": "The subcommand that wrote the report." }),
+            );
+        }
+        match obj.get_mut("required").and_then(|r| r.as_array_mut()) {
+            Some(req) => req.push("command".into()),
+            None => {
+                obj.insert("required".into(), serde_json::json!(["command"]));
+            }
+        }
+    }
+    Some(v)
+}
+
+/// Subcommands with a report schema, in `skyloc eval --help` order.
+pub const SCHEMA_COMMANDS: [&str; 6] = ["retrieval", "pose", "rig-sim", "rank", "stats", "image"];
+
+/// `$id` prefix of the published schemas (the files live in `docs/schemas/`).
+const SCHEMA_BASE: &str = "https://example.invalid/skyloc/";
 
 // ---------------------------------------------------------------- stats
 
@@ -851,7 +919,7 @@ pub struct StatsArgs {
 }
 
 /// A statistic that may not apply (too few or degenerate frames).
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, schemars::JsonSchema)]
 #[serde(untagged)]
 enum Maybe<T> {
     Value(T),
@@ -869,7 +937,7 @@ impl<T> Maybe<T> {
     }
 }
 
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, schemars::JsonSchema)]
 struct AteJson {
     scale: f64,
     rotation: [f64; 4],
@@ -877,7 +945,7 @@ struct AteJson {
     position: skyloc_metrics::stats::ErrorStats,
 }
 
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, schemars::JsonSchema)]
 struct StatsJson {
     source: String,
     frames: usize,
@@ -945,7 +1013,7 @@ pub fn stats(a: &StatsArgs) -> anyhow::Result<Report> {
             let _ = writeln!(md, "|---|---|---|---|---|---|---|---|");
             stats_row(&mut md, "error", &s);
             plots.push((
-                "error_cdf.svg".to_string(),
+                "error_cdf".to_string(),
                 cdf_plot(
                     "Error CDF",
                     "error",
@@ -1063,7 +1131,7 @@ pub fn stats(a: &StatsArgs) -> anyhow::Result<Report> {
                 let _ = writeln!(md, "- not applicable: {n}");
             }
             plots.push((
-                "position_error_cdf.svg".to_string(),
+                "position_error_cdf".to_string(),
                 cdf_plot(
                     "Position error CDF (matched frames)",
                     "position error (m)",
@@ -1122,12 +1190,14 @@ fn load_image(path: &Path) -> anyhow::Result<skyloc_metrics::image::Image> {
     .with_context(|| format!("image {}", path.display()))
 }
 
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, schemars::JsonSchema)]
 struct ImageJson {
     image: String,
     reference: Option<String>,
     max: f64,
     conventions: BTreeMap<&'static str, &'static str>,
+    /// Infinite (null) for a noise-free image.
+    #[schemars(with = "Option<f64>")]
     snr_db: f64,
     noise_sigma: f64,
     reference_snr_db: Option<f64>,

@@ -18,8 +18,50 @@ fn parse(args: &[&str]) -> EvalCommand {
     T::try_parse_from(v).unwrap().cmd
 }
 
+/// Runs a command and checks its JSON against the command's published
+/// schema (an independent validator: the `jsonschema` crate).
 fn run_ok(args: &[&str]) -> Report {
-    build(&parse(args)).unwrap()
+    let r = build(&parse(args)).unwrap();
+    let command = r.json["command"].as_str().unwrap().to_string();
+    let schema = report_schema(&command).unwrap();
+    let validator = jsonschema::validator_for(&schema).unwrap();
+    let errors: Vec<String> = validator
+        .iter_errors(&r.json)
+        .map(|e| format!("{}: {e}", e.instance_path))
+        .collect();
+    assert!(
+        errors.is_empty(),
+        "{command} report vs its schema: {errors:#?}"
+    );
+    r
+}
+
+/// The schemas in docs/schemas are the ones the code generates; run with
+/// `SKYLOC_BLESS=1` to rewrite them after a report type changed.
+#[test]
+fn published_schemas_are_current() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/schemas");
+    for command in SCHEMA_COMMANDS {
+        let schema = report_schema(command).unwrap();
+        // A schema that is itself valid draft 2020-12.
+        jsonschema::meta::validate(&schema).unwrap();
+        let text = serde_json::to_string_pretty(&schema).unwrap() + "\n";
+        let path = dir.join(format!("eval-{command}.schema.json"));
+        if std::env::var_os("SKYLOC_BLESS").is_some() {
+            std::fs::write(&path, &text).unwrap();
+        }
+        let published = std::fs::read_to_string(&path).unwrap_or_default();
+        assert!(
+            published == text,
+            "{} is stale: rerun this test with SKYLOC_BLESS=1",
+            path.display()
+        );
+    }
+    assert!(report_schema("nope").is_none());
+    // A report that breaks the schema is caught.
+    let schema = report_schema("image").unwrap();
+    let validator = jsonschema::validator_for(&schema).unwrap();
+    assert!(!validator.is_valid(&serde_json::json!({"command": "image"})));
 }
 
 /// The whole error chain, as `main` prints it.
@@ -162,9 +204,13 @@ fn retrieval_known_recall_and_report_files() {
         "report.json",
         "recall_at_k.svg",
         "accuracy_vs_distance.svg",
+        "recall_at_k.png",
+        "accuracy_vs_distance.png",
     ] {
         assert!(out.join(f).is_file(), "{f}");
     }
+    let png = image::open(out.join("recall_at_k.png")).unwrap().to_rgb8();
+    assert_eq!(png.dimensions(), (1280, 840));
     let back: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
     assert_eq!(back, r.json);

@@ -289,6 +289,9 @@ pub struct PairRecord {
     /// Positive tiles (IoU > 0.39).
     #[serde(default)]
     pub pair_pos_sate_img_list: Vec<String>,
+    /// Weights (IoU) of the positive tiles, in list order.
+    #[serde(default)]
+    pub pair_pos_sate_weight_list: Vec<f64>,
     /// Positive and semi-positive tiles (not used as positives).
     #[serde(default)]
     pub pair_pos_semipos_sate_img_list: Vec<String>,
@@ -362,6 +365,75 @@ pub fn gta_gallery_locations(names: &[String]) -> Result<Vec<[f64; 2]>> {
                 })
         })
         .collect()
+}
+
+/// Web Mercator (slippy map) tile name `{z}/{x}/{y}.png` -> (zoom, x, y).
+pub fn parse_web_mercator_tile_name(name: &str) -> Option<(u32, u32, u32)> {
+    let stem = name.strip_suffix(".png").unwrap_or(name);
+    let parts: Vec<&str> = stem.rsplitn(4, '/').collect();
+    let [y, x, z, ..] = parts.as_slice() else {
+        return None;
+    };
+    Some((z.parse().ok()?, x.parse().ok()?, y.parse().ok()?))
+}
+
+/// Zoom level of a tile name in the GTA-UAV (`{z}_0_{x}_{y}.png`) or Web
+/// Mercator (`{z}/{x}/{y}.png`) scheme. UAV-VisLoc names
+/// (`{area}_{z}_{x:03}_{y:03}.png`) are not read: `01_0_000_000.png` is also
+/// a valid GTA-UAV name, so their zoom comes from the tile index.
+pub fn tile_name_zoom(name: &str) -> Option<u32> {
+    parse_gta_tile_name(name)
+        .or_else(|| parse_web_mercator_tile_name(name))
+        .map(|(z, _, _)| z)
+}
+
+/// One gallery tile of a skyloc-dataset tile index (`tiles.json`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct TileIndexEntry {
+    /// File name relative to the tile folder (the gallery name).
+    pub name: String,
+    /// Zoom level.
+    pub zoom: u32,
+    /// Tile centre in the dataset's loc frame (the frame of `drone_loc_x_y`).
+    pub center_loc: [f64; 2],
+    /// Tile centre `[lon, lat]` (degrees), when the map CRS converts to it.
+    #[serde(default)]
+    pub center_lon_lat: Option<[f64; 2]>,
+}
+
+#[derive(Deserialize)]
+struct TileIndexFile {
+    tiles: Vec<TileIndexEntry>,
+}
+
+/// Reads the gallery tiles of a skyloc-dataset `tiles.json` (any scheme:
+/// GTA-UAV, UAV-VisLoc, Web Mercator), keyed by name. Other fields of the
+/// index are ignored; a duplicate name, a non-finite centre or an empty
+/// list is an error naming the file.
+pub fn read_tile_index(path: &Path) -> Result<HashMap<String, TileIndexEntry>> {
+    let text = read_text(path)?;
+    let file: TileIndexFile = serde_json::from_str(&text)
+        .map_err(|e| Error::line(path, e.line(), format!("column {}: {e}", e.column())))?;
+    let mut out = HashMap::with_capacity(file.tiles.len());
+    for t in file.tiles {
+        let finite = t.center_loc.iter().all(|v| v.is_finite())
+            && t.center_lon_lat
+                .is_none_or(|ll| ll.iter().all(|v| v.is_finite()));
+        if !finite {
+            return Err(Error::file(
+                path,
+                format!("tile '{}' has a non-finite centre", t.name),
+            ));
+        }
+        let name = t.name.clone();
+        if out.insert(name.clone(), t).is_some() {
+            return Err(Error::file(path, format!("duplicate tile '{name}'")));
+        }
+    }
+    if out.is_empty() {
+        return Err(Error::file(path, "the tile index lists no tiles"));
+    }
+    Ok(out)
 }
 
 /// Reads `name,x,y` rows (optional header line whose x is not a number).
@@ -451,6 +523,13 @@ pub struct ResolvedQueries {
     pub positives: Vec<Vec<usize>>,
     /// Query locations (x, y) when the JSON has them.
     pub locations: Option<Vec<[f64; 2]>>,
+    /// Query locations `[lon, lat]` (degrees) when the JSON has
+    /// `drone_loc_lat_lon` (UAV-VisLoc) for every query.
+    pub lon_lats: Option<Vec<[f64; 2]>>,
+    /// Per query, the gallery index of its best positive: the largest
+    /// `pair_pos_sate_weight_list` entry (first listed on ties), or the first
+    /// listed positive when the record has no weight per positive.
+    pub best_positive: Vec<usize>,
     /// Flight heights when the JSON has them.
     pub heights: Option<Vec<f64>>,
     /// Records skipped because they have no positive (not queries).
@@ -471,6 +550,8 @@ pub fn resolve_pairs(
         names: Vec::new(),
         positives: Vec::new(),
         locations: Some(Vec::new()),
+        lon_lats: Some(Vec::new()),
+        best_positive: Vec::new(),
         heights: Some(Vec::new()),
         skipped_without_positive: 0,
     };
@@ -504,9 +585,23 @@ pub fn resolve_pairs(
                     .ok_or_else(|| err(format!("positive '{p}' not in the gallery name list")))
             })
             .collect::<Result<Vec<_>>>()?;
+        let weights = &rec.pair_pos_sate_weight_list;
+        let mut best = 0;
+        if weights.len() == pos.len() {
+            for (j, w) in weights.iter().enumerate() {
+                if *w > weights[best] {
+                    best = j;
+                }
+            }
+        }
+        r.best_positive.push(pos[best]);
         r.rows.push(row);
         r.names.push(rec.drone_img_name.clone());
         r.positives.push(pos);
+        match (&mut r.lon_lats, rec.drone_loc_lat_lon) {
+            (Some(l), Some([lat, lon])) => l.push([lon, lat]),
+            (l, _) => *l = None,
+        }
         match (&mut r.locations, rec.drone_loc_x_y) {
             (Some(l), Some(xy)) => l.push(xy),
             (l, _) => *l = None,

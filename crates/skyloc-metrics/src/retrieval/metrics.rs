@@ -29,7 +29,7 @@ const TOP_ONE_PERCENT: f64 = 0.01;
 const PERCENT: f64 = 100.0;
 
 /// What one query's ranking yielded: all metrics are computed from this.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, schemars::JsonSchema)]
 pub struct QueryOutcome {
     /// Gallery indices of the best-ranked items, best first (at most the
     /// engine's `top_k`). Order: score descending, ties by gallery index
@@ -117,24 +117,72 @@ pub struct PlanarDistance<'a> {
 impl PlanarDistance<'_> {
     /// Checks that every index the outcomes use has a location.
     pub fn check(&self, n_queries: usize, n_gallery: usize) -> Result<()> {
-        if self.query.len() != n_queries || self.gallery.len() != n_gallery {
-            return Err(Error::invalid(format!(
-                "{} query and {} gallery locations for {} queries and {} gallery items",
-                self.query.len(),
-                self.gallery.len(),
-                n_queries,
-                n_gallery
-            )));
-        }
+        check_locations(self.query, self.gallery, n_queries, n_gallery)
+    }
+}
+
+/// Checks location counts and finiteness (shared by the distance kinds).
+fn check_locations(
+    query: &[[f64; 2]],
+    gallery: &[[f64; 2]],
+    n_queries: usize,
+    n_gallery: usize,
+) -> Result<()> {
+    if query.len() != n_queries || gallery.len() != n_gallery {
+        return Err(Error::invalid(format!(
+            "{} query and {} gallery locations for {n_queries} queries and {n_gallery} gallery items",
+            query.len(),
+            gallery.len(),
+        )));
+    }
+    if let Some(i) = query
+        .iter()
+        .chain(gallery)
+        .position(|p| !p[0].is_finite() || !p[1].is_finite())
+    {
+        return Err(Error::invalid(format!("location {i} is not finite")));
+    }
+    Ok(())
+}
+
+/// Largest latitude magnitude (degrees).
+const MAX_LATITUDE_DEG: f64 = 90.0;
+
+/// WGS-84 geodesic distance in metres (Karney's algorithm, via
+/// `skyloc_core::geodesy`) between `[lon, lat]` locations in degrees: the
+/// UAV-VisLoc distance of spec section 1.
+#[derive(Debug, Clone, Copy)]
+pub struct GeodesicDistance<'a> {
+    /// Query locations `[lon, lat]`, indexed like the queries.
+    pub query: &'a [[f64; 2]],
+    /// Gallery locations `[lon, lat]`, indexed like the gallery.
+    pub gallery: &'a [[f64; 2]],
+}
+
+impl GeodesicDistance<'_> {
+    /// Checks counts, finiteness and latitudes within +-90 degrees.
+    pub fn check(&self, n_queries: usize, n_gallery: usize) -> Result<()> {
+        check_locations(self.query, self.gallery, n_queries, n_gallery)?;
         if let Some(i) = self
             .query
             .iter()
-            .chain(self.gallery.iter())
-            .position(|p| !p[0].is_finite() || !p[1].is_finite())
+            .chain(self.gallery)
+            .position(|p| p[1].abs() > MAX_LATITUDE_DEG)
         {
-            return Err(Error::invalid(format!("location {i} is not finite")));
+            return Err(Error::invalid(format!(
+                "location {i} has a latitude beyond +-90 degrees (locations are [lon, lat])"
+            )));
         }
         Ok(())
+    }
+}
+
+impl GalleryDistance for GeodesicDistance<'_> {
+    fn distance(&self, query: usize, gallery: usize) -> f64 {
+        match (self.query.get(query), self.gallery.get(gallery)) {
+            (Some(q), Some(g)) => skyloc_core::geodesy::geodesic_distance(q[0], q[1], g[0], g[1]),
+            _ => f64::NAN,
+        }
     }
 }
 
@@ -148,7 +196,7 @@ impl GalleryDistance for PlanarDistance<'_> {
 }
 
 /// Which metrics to compute and with which parameters.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct RetrievalConfig {
     /// K of Recall@K.
     pub recall_ks: Vec<usize>,
@@ -194,7 +242,7 @@ impl RetrievalConfig {
 pub const DEFAULT_TOP_LIST: usize = 10;
 
 /// A value at some K.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct AtK {
     /// K.
     pub k: usize,
@@ -203,7 +251,7 @@ pub struct AtK {
 }
 
 /// A point of the accuracy-vs-distance curve.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct AccuracyAtDistance {
     /// Threshold (distance unit).
     pub threshold: f64,
@@ -212,7 +260,7 @@ pub struct AccuracyAtDistance {
 }
 
 /// Recall@top1%, both variants.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct RecallTopPercent {
     /// The reference's value `cmc[round(0.01*N)]` (Python banker's
     /// rounding), which is Recall@(round(N/100)+1); `None` when that index
@@ -223,7 +271,7 @@ pub struct RecallTopPercent {
 }
 
 /// Spatial metrics (need locations).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct SpatialMetrics {
     /// SDM@K, mean over queries, as a fraction.
     pub sdm: Vec<AtK>,
@@ -234,7 +282,7 @@ pub struct SpatialMetrics {
 }
 
 /// All retrieval metrics over a set of queries.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct RetrievalMetrics {
     /// Number of queries.
     pub queries: usize,
@@ -425,7 +473,7 @@ fn spatial_metrics(
 }
 
 /// Metrics per group label (e.g. zoom level, altitude band), plus pooled.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct GroupedMetrics {
     /// All queries.
     pub all: RetrievalMetrics,

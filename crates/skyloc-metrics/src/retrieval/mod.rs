@@ -16,14 +16,15 @@ pub use engine::{
     Descriptors, EngineOptions, outcome_from_ranked, rank_descriptors, rank_scores, ranks_ahead,
 };
 pub use metrics::{
-    AccuracyAtDistance, AtK, GalleryDistance, GroupedMetrics, NOT_RANKED, PlanarDistance,
-    QueryOutcome, RecallTopPercent, RetrievalConfig, RetrievalMetrics, SpatialMetrics,
-    altitude_band, evaluate, evaluate_groups, python_round,
+    AccuracyAtDistance, AtK, GalleryDistance, GeodesicDistance, GroupedMetrics, NOT_RANKED,
+    PlanarDistance, QueryOutcome, RecallTopPercent, RetrievalConfig, RetrievalMetrics,
+    SpatialMetrics, altitude_band, evaluate, evaluate_groups, python_round,
 };
 pub mod task;
 
 pub use task::{
-    Conventions, GalleryLocations, GtaInputs, RetrievalReport, RetrievalSource, evaluate_gta,
+    Conventions, DistanceKind, GalleryLocations, GtaInputs, RetrievalReport, RetrievalSource,
+    evaluate_gta,
 };
 
 #[cfg(test)]

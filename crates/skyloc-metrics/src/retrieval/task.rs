@@ -11,11 +11,11 @@ use super::engine::{
 };
 use super::io::{
     gta_gallery_locations, index_names, read_locations_csv, read_names, read_npy, read_pairs,
-    read_ranked_lists, resolve_pairs, select_rows,
+    read_ranked_lists, read_tile_index, resolve_pairs, select_rows, tile_name_zoom,
 };
 use super::metrics::{
-    GalleryDistance, PlanarDistance, RetrievalConfig, RetrievalMetrics, altitude_band, evaluate,
-    evaluate_groups,
+    GalleryDistance, GeodesicDistance, PlanarDistance, RetrievalConfig, RetrievalMetrics,
+    altitude_band, evaluate, evaluate_groups,
 };
 use crate::{Error, Result};
 
@@ -26,8 +26,25 @@ pub enum GalleryLocations {
     None,
     /// From GTA-UAV tile names `{z}_0_{x}_{y}.png`.
     GtaTileNames,
-    /// From a `name,x,y` CSV (every gallery name must appear).
+    /// From a `name,x,y` CSV (every gallery name must appear; `x, y` =
+    /// lon, lat in degrees for [`DistanceKind::Geodesic`]).
     Csv(PathBuf),
+    /// From a skyloc-dataset tile index (`tiles.json`, any tile scheme):
+    /// `center_loc`, or `center_lon_lat` for [`DistanceKind::Geodesic`].
+    /// The index also gives every tile's zoom level.
+    TileIndex(PathBuf),
+}
+
+/// How query-to-tile distances are measured.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum DistanceKind {
+    /// Euclidean in the location frame: `drone_loc_x_y` and planar gallery
+    /// locations (GTA-UAV metres; degrees for DenseUAV's degree SDM).
+    #[default]
+    Planar,
+    /// WGS-84 geodesic metres between `[lon, lat]` degrees (UAV-VisLoc):
+    /// queries from `drone_loc_lat_lon`, gallery locations as lon/lat.
+    Geodesic,
 }
 
 /// What the ranking comes from.
@@ -73,12 +90,14 @@ pub struct GtaInputs {
     pub source: RetrievalSource,
     /// Gallery locations.
     pub gallery_locations: GalleryLocations,
+    /// How distances are measured.
+    pub distance: DistanceKind,
     /// Altitude band edges for the per-band breakdown (empty: none).
     pub altitude_edges: Vec<f64>,
 }
 
 /// The conventions a report states in its header.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct Conventions {
     /// Score and order.
     pub scores: String,
@@ -109,7 +128,7 @@ impl Conventions {
 }
 
 /// Result of [`evaluate_gta`].
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct RetrievalReport {
     /// Conventions used.
     pub conventions: Conventions,
@@ -117,6 +136,10 @@ pub struct RetrievalReport {
     pub all: RetrievalMetrics,
     /// Breakdown by altitude band (empty when no edges or heights).
     pub by_altitude: BTreeMap<String, RetrievalMetrics>,
+    /// Breakdown by the zoom level of each query's best positive tile (see
+    /// `ResolvedQueries::best_positive`); empty when some gallery tile's
+    /// zoom is unknown (names in no known scheme and no tile index).
+    pub by_zoom: BTreeMap<u32, RetrievalMetrics>,
     /// JSON records skipped because they have no positive.
     pub skipped_without_positive: usize,
 }
@@ -233,9 +256,21 @@ pub fn evaluate_gta(
             (resolved, out)
         }
     };
+    let geodesic = inputs.distance == DistanceKind::Geodesic;
+    let index = match &inputs.gallery_locations {
+        GalleryLocations::TileIndex(p) => Some((p, read_tile_index(p)?)),
+        _ => None,
+    };
     let glocs = match &inputs.gallery_locations {
         GalleryLocations::None => None,
-        GalleryLocations::GtaTileNames => Some(gta_gallery_locations(&gnames)?),
+        GalleryLocations::GtaTileNames => {
+            if geodesic {
+                return Err(Error::invalid(
+                    "GTA-UAV tile names give planar (metre-frame) locations, not lon/lat: use a tile index or CSV for geodesic distances",
+                ));
+            }
+            Some(gta_gallery_locations(&gnames)?)
+        }
         GalleryLocations::Csv(p) => {
             let map = read_locations_csv(p)?;
             Some(
@@ -249,25 +284,73 @@ pub fn evaluate_gta(
                     .collect::<Result<Vec<_>>>()?,
             )
         }
+        GalleryLocations::TileIndex(_) => {
+            let Some((p, map)) = &index else {
+                return Err(Error::invalid("tile index not read"));
+            };
+            Some(
+                gnames
+                    .iter()
+                    .map(|n| {
+                        let t = map.get(n).ok_or_else(|| {
+                            Error::file(p, format!("gallery name '{n}' is not in the tile index"))
+                        })?;
+                        if geodesic {
+                            t.center_lon_lat.ok_or_else(|| {
+                                Error::file(
+                                    p,
+                                    format!(
+                                        "tile '{n}' has no center_lon_lat (map CRS without lon/lat)"
+                                    ),
+                                )
+                            })
+                        } else {
+                            Ok(t.center_loc)
+                        }
+                    })
+                    .collect::<Result<Vec<_>>>()?,
+            )
+        }
     };
-    let planar = match (&resolved.locations, &glocs) {
+    let query_locs = if geodesic {
+        &resolved.lon_lats
+    } else {
+        &resolved.locations
+    };
+    let (planar, geo) = match (query_locs, &glocs) {
+        (Some(q), Some(g)) if geodesic => {
+            let d = GeodesicDistance {
+                query: q,
+                gallery: g,
+            };
+            d.check(outcomes.len(), n_gallery)?;
+            (None, Some(d))
+        }
         (Some(q), Some(g)) => {
             let d = PlanarDistance {
                 query: q,
                 gallery: g,
             };
             d.check(outcomes.len(), n_gallery)?;
-            Some(d)
+            (Some(d), None)
         }
         (None, Some(_)) => {
             return Err(Error::file(
                 &inputs.pairs_json,
-                "gallery locations given but some records lack drone_loc_x_y",
+                if geodesic {
+                    "geodesic distances need drone_loc_lat_lon in every record with a positive"
+                } else {
+                    "gallery locations given but some records lack drone_loc_x_y"
+                },
             ));
         }
+        _ => (None, None),
+    };
+    let dist = match (&planar, &geo) {
+        (Some(d), _) => Some(d as &dyn GalleryDistance),
+        (_, Some(d)) => Some(d as &dyn GalleryDistance),
         _ => None,
     };
-    let dist = planar.as_ref().map(|d| d as &dyn GalleryDistance);
     let all = evaluate(&outcomes, None, n_gallery, dist, cfg)?;
     let by_altitude = match (&resolved.heights, inputs.altitude_edges.is_empty()) {
         (Some(h), false) => {
@@ -279,10 +362,42 @@ pub fn evaluate_gta(
         }
         _ => BTreeMap::new(),
     };
+    let zoom_of = |g: usize| -> Option<u32> {
+        let name = gnames.get(g)?;
+        match &index {
+            Some((_, map)) => map.get(name).map(|t| t.zoom),
+            None => tile_name_zoom(name),
+        }
+    };
+    let zooms: Option<Vec<u32>> = resolved.best_positive.iter().map(|&g| zoom_of(g)).collect();
+    let by_zoom = match zooms {
+        Some(z) => {
+            let labels: Vec<String> = z.iter().map(|v| format!("{v:010}")).collect();
+            evaluate_groups(&outcomes, &labels, n_gallery, dist, cfg)?
+                .groups
+                .into_iter()
+                .map(|(label, m)| {
+                    label
+                        .parse::<u32>()
+                        .map(|z| (z, m))
+                        .map_err(|e| Error::invalid(format!("zoom label '{label}': {e}")))
+                })
+                .collect::<Result<BTreeMap<_, _>>>()?
+        }
+        None => BTreeMap::new(),
+    };
+    let mut conventions = Conventions::retrieval(cfg);
+    if geodesic {
+        conventions.distance = format!(
+            "{} (distances: WGS-84 geodesic metres between [lon, lat] degrees)",
+            conventions.distance
+        );
+    }
     Ok(RetrievalReport {
-        conventions: Conventions::retrieval(cfg),
+        conventions,
         all,
         by_altitude,
+        by_zoom,
         skipped_without_positive: resolved.skipped_without_positive,
     })
 }
@@ -321,6 +436,7 @@ mod tests {
             },
             gallery_locations: GalleryLocations::GtaTileNames,
             altitude_edges: vec![200.0],
+            distance: DistanceKind::Planar,
         };
         let cfg = RetrievalConfig {
             sdm_ks: vec![1],
@@ -379,5 +495,88 @@ mod tests {
             e.contains("q.npy") && e.contains("3 descriptors but 2 names"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn tile_index_zoom_breakdown_and_geodesic_distances() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = |n: &str| dir.path().join(n);
+        // UAV-VisLoc-style names: their zoom and lon/lat come from the index.
+        let gnames = ["01_1_000_000.png", "01_2_001_000.png"];
+        std::fs::write(p("g.txt"), gnames.join("\n")).unwrap();
+        let index = r#"{"scheme": {"VisLoc": {"area": "01"}}, "tiles": [
+          {"name": "01_1_000_000.png", "zoom": 1, "x": 0, "y": 0, "center_loc": [0, 0], "center_lon_lat": [0.0, 0.0]},
+          {"name": "01_2_001_000.png", "zoom": 2, "x": 1, "y": 0, "center_loc": [111, 0], "center_lon_lat": [0.001, 0.0]}
+        ]}"#;
+        std::fs::write(p("tiles.json"), index).unwrap();
+        write_npy_f32(&p("g.npy"), 2, 2, &[1.0, 0.0, 0.0, 1.0]).unwrap();
+        std::fs::write(p("q.txt"), "qa\nqb\n").unwrap();
+        // Both queries rank tile 0 first.
+        write_npy_f32(&p("q.npy"), 2, 2, &[1.0, 0.0, 0.8, 0.6]).unwrap();
+        // qb's best positive (weight 0.6) is the zoom-2 tile; it sits on it.
+        let json = r#"[
+          {"drone_img_name":"qa","drone_loc_lat_lon":[0.0,0.0],"pair_pos_sate_img_list":["01_1_000_000.png"],"pair_pos_sate_weight_list":[0.5]},
+          {"drone_img_name":"qb","drone_loc_lat_lon":[0.0,0.001],"pair_pos_sate_img_list":["01_1_000_000.png","01_2_001_000.png"],"pair_pos_sate_weight_list":[0.45,0.6]}
+        ]"#;
+        std::fs::write(p("t.json"), json).unwrap();
+        let inputs = GtaInputs {
+            pairs_json: p("t.json"),
+            gallery_names: p("g.txt"),
+            source: RetrievalSource::Descriptors {
+                query_npy: p("q.npy"),
+                query_names: p("q.txt"),
+                gallery_npy: p("g.npy"),
+                normalize: false,
+            },
+            gallery_locations: GalleryLocations::TileIndex(p("tiles.json")),
+            altitude_edges: Vec::new(),
+            distance: DistanceKind::Geodesic,
+        };
+        let cfg = RetrievalConfig {
+            sdm_ks: vec![1],
+            dis_ks: vec![1],
+            ..RetrievalConfig::default()
+        };
+        let r = evaluate_gta(&inputs, &cfg, &EngineOptions::default()).unwrap();
+        assert_eq!(r.by_zoom.keys().copied().collect::<Vec<_>>(), vec![1, 2]);
+        assert_eq!(r.by_zoom[&1].queries, 1);
+        assert_eq!(r.by_zoom[&2].queries, 1);
+        // On the equator a short geodesic is the arc a * dlon (a = 6378137 m).
+        let arc = 6_378_137.0 * 0.001_f64.to_radians();
+        let dis2 = r.by_zoom[&2].spatial.as_ref().unwrap().dis[0].value;
+        assert!((dis2 - arc).abs() < 1e-3, "{dis2} vs {arc}");
+        let all = r.all.spatial.as_ref().unwrap().dis[0].value;
+        assert!((all - arc / 2.0).abs() < 1e-3);
+        assert!(r.conventions.distance.contains("geodesic"));
+        let md = crate::report::retrieval_markdown("t", &r);
+        assert!(md.contains("| zoom 2 |"), "{md}");
+        // The same files, planar: centre_loc in the loc frame, and a query
+        // set without drone_loc_x_y is refused rather than scored.
+        let mut planar = inputs.clone();
+        planar.distance = DistanceKind::Planar;
+        let e = evaluate_gta(&planar, &cfg, &EngineOptions::default())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("drone_loc_x_y"), "{e}");
+        // A gallery name missing from the index names the index.
+        let one = r#"{"tiles": [{"name": "01_1_000_000.png", "zoom": 1, "center_loc": [0, 0], "center_lon_lat": [0.0, 0.0]}]}"#;
+        std::fs::write(p("tiles.json"), one).unwrap();
+        let e = evaluate_gta(&inputs, &cfg, &EngineOptions::default())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("tiles.json") && e.contains("01_2_001_000.png"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn tile_name_zooms() {
+        use super::super::io::tile_name_zoom;
+        assert_eq!(tile_name_zoom("5_0_3_4.png"), Some(5));
+        assert_eq!(tile_name_zoom("17/65536/43690.png"), Some(17));
+        assert_eq!(tile_name_zoom("tiles/17/65536/43690.png"), Some(17));
+        assert_eq!(tile_name_zoom("01_7_014_014.png"), None);
+        assert_eq!(tile_name_zoom("a/b.png"), None);
     }
 }
