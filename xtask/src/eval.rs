@@ -212,7 +212,9 @@ fn p(path: &Path) -> String {
 
 /// `cargo xtask eval`.
 pub fn run(args: EvalArgs) -> anyhow::Result<()> {
-    let bin = build_skyloc(crate::Profile::Release)?;
+    // The inputs are small: the dev build the tests use (dependencies at
+    // opt-level 3) is enough and costs no second build.
+    let bin = build_skyloc(crate::Profile::Dev)?;
     let out = if args.out.is_absolute() {
         args.out.clone()
     } else {

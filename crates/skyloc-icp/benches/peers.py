@@ -3,7 +3,12 @@ Open3D with the same parameters (max correspondence 2 m, k = 20, identity
 start, rotation/translation tolerances as given), 1 and 2 threads.
 
 Usage: python benches/peers.py DIR SIZES ROT_EPS_RAD TRANS_EPS
-(e.g. `target/icp-bench 10000,100000 1e-5 1e-5`). Set VOXEL=0.1 to voxel-downsample both clouds inside "prepare". Set NO_O3D=1 to skip Open3D (skipped above 2e4 points unless O3D_BIG=1).
+(e.g. `target/icp-bench 10000,100000 1e-5 1e-5`). Set VOXEL=0.1 to voxel-downsample both clouds inside "prepare". Set NO_O3D=1 to skip Open3D (skipped above 2e4 points unless O3D_BIG=1). Open3D
+runs its own OpenMP threads (all cores) whatever the row says; its "1" rows
+compare with the other libraries' 2-thread rows. "peak MiB over input" is the
+growth of VmHWM (reset through /proc/self/clear_refs) over the RSS before the
+case: memory the allocator already holds is reused and not counted, so only
+each size's first (1-thread) rows are meaningful.
 """
 import os
 import sys
@@ -106,6 +111,9 @@ def main():
                 t0 = time.perf_counter()
                 t = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(tgt))
                 s = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src))
+                if voxel:
+                    t = t.voxel_down_sample(voxel)
+                    s = s.voxel_down_sample(voxel)
                 if name != "point":
                     t.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(K))
                 if name == "gicp":

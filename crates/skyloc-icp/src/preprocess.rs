@@ -120,13 +120,24 @@ pub fn voxel_downsample(points: &[[f64; 3]], voxel: f64) -> Result<Vec<[f64; 3]>
             "voxel size {voxel} is too small for the cloud extent"
         )));
     }
+    if (0..3).all(|k| cells(k) < MORTON_CELLS) {
+        Ok(voxel_downsample_hashed(points, voxel, b.min))
+    } else {
+        Ok(voxel_downsample_sorted(points, voxel, b.min))
+    }
+}
+
+/// [`voxel_downsample`] for any extent: every point is keyed by (Morton
+/// code, voxel coordinates, index) and sorted; beyond 2^21 voxels per axis
+/// the codes clamp and the coordinates break their ties.
+fn voxel_downsample_sorted(points: &[[f64; 3]], voxel: f64, min: [f64; 3]) -> Vec<[f64; 3]> {
     // (morton, ix, iy, iz, input index)
     let mut keyed: Vec<(u64, i64, i64, i64, usize)> = points
         .par_iter()
         .enumerate()
         .filter(|(_, p)| is_finite_point(p))
         .map(|(i, p)| {
-            let c = |k: usize| ((p[k] - b.min[k]) / voxel).floor() as i64;
+            let c = |k: usize| ((p[k] - min[k]) / voxel).floor() as i64;
             let (x, y, z) = (c(0), c(1), c(2));
             let m = |v: i64| (v as u64).min((1 << MORTON_BITS) - 1);
             (morton3(m(x), m(y), m(z)), x, y, z, i)
@@ -154,7 +165,65 @@ pub fn voxel_downsample(points: &[[f64; 3]], voxel: f64) -> Result<Vec<[f64; 3]>
         out.push([sum[0] / n, sum[1] / n, sum[2] / n]);
         start = end;
     }
-    Ok(out)
+    out
+}
+
+/// Fibonacci-hashing `Hasher` for Morton keys (the std SipHash costs more
+/// than the rest of the downsampling).
+#[derive(Default, Clone, Copy)]
+struct MortonHasher(u64);
+
+impl std::hash::Hasher for MortonHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 = (self.0.rotate_left(8) ^ u64::from(b)).wrapping_mul(FIB_HASH);
+        }
+    }
+
+    fn write_u64(&mut self, v: u64) {
+        self.0 = v.wrapping_mul(FIB_HASH).rotate_left(FIB_ROTATE);
+    }
+}
+
+/// 2^64 / golden ratio.
+const FIB_HASH: u64 = 0x9E37_79B9_7F4A_7C15;
+/// Moves the well-mixed high bits down, where the table indexes.
+const FIB_ROTATE: u32 = 29;
+
+/// [`voxel_downsample`] when every voxel has its own Morton code: one
+/// sequential pass accumulates each voxel's sum in input order (a hash map
+/// keyed by the code), then the voxels are sorted by code. The output is
+/// the same as sorting every point by (code, index), without the sort of N
+/// keys.
+fn voxel_downsample_hashed(points: &[[f64; 3]], voxel: f64, min: [f64; 3]) -> Vec<[f64; 3]> {
+    let mut slot: std::collections::HashMap<u64, usize, std::hash::BuildHasherDefault<MortonHasher>> =
+        Default::default();
+    let mut acc: Vec<(u64, [f64; 3], u64)> = Vec::new();
+    for p in points.iter().filter(|p| is_finite_point(p)) {
+        let c = |k: usize| (((p[k] - min[k]) / voxel).floor() as i64) as u64;
+        let key = morton3(c(0), c(1), c(2));
+        let i = *slot.entry(key).or_insert_with(|| {
+            acc.push((key, [0.0; 3], 0));
+            acc.len() - 1
+        });
+        if let Some(a) = acc.get_mut(i) {
+            for k in 0..3 {
+                a.1[k] += p[k];
+            }
+            a.2 += 1;
+        }
+    }
+    acc.sort_unstable_by_key(|a| a.0);
+    acc.into_iter()
+        .map(|(_, sum, n)| {
+            let n = n as f64;
+            [sum[0] / n, sum[1] / n, sum[2] / n]
+        })
+        .collect()
 }
 
 /// Eigenvalues of a symmetric 3 x 3 matrix, ascending (closed form).
@@ -376,6 +445,20 @@ mod tests {
         ];
         assert_eq!(sanitize(&pts, false), (vec![[1.0, 2.0, 3.0], [0.0; 3]], 2));
         assert_eq!(sanitize(&pts, true), (vec![[1.0, 2.0, 3.0]], 3));
+    }
+
+    #[test]
+    fn voxel_hashing_equals_the_sort_bit_for_bit() {
+        for seed in 1..4 {
+            let pts = crate::synthetic::scene(20_000, 0.01, seed);
+            let b = skyloc_core::pointcloud::Bounds::of(&pts).unwrap();
+            for v in [0.05, 0.3, 2.0] {
+                let h = voxel_downsample_hashed(&pts, v, b.min);
+                let s = voxel_downsample_sorted(&pts, v, b.min);
+                assert_eq!(h, s, "seed {seed}, voxel {v}");
+                assert_eq!(voxel_downsample(&pts, v).unwrap(), h);
+            }
+        }
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! Times the streaming retrieval evaluation and the GEMM peak.
 //!
-//! `cargo run --release -p skyloc-metrics --example bench_retrieval -- [Q G D] [--write-npy DIR]`
+//! `cargo run --release -p skyloc-metrics --example bench_retrieval -- [Q G D] [--write-npy DIR]
+//! [--threads 1,2] [--query-block N] [--gallery-block N]`
 //!
 //! Synthetic problem (deterministic): unit gallery descriptors; each query
 //! is a noisy copy of one gallery item; positives = that item plus two
@@ -118,7 +119,19 @@ fn main() {
         println!("wrote q.npy, g.npy, positives.txt to {}", dir.display());
     }
 
-    let opts = EngineOptions::default();
+    let flag = |name: &str| {
+        args.iter()
+            .position(|a| a == name)
+            .and_then(|i| args.get(i + 1))
+            .map(|v| v.parse::<usize>().unwrap())
+    };
+    let mut opts = EngineOptions::default();
+    if let Some(b) = flag("--query-block") {
+        opts.query_block = b;
+    }
+    if let Some(b) = flag("--gallery-block") {
+        opts.gallery_block = b;
+    }
     // The machine's best f32 GEMM per thread count: the larger of a big
     // square product and the engine's block shape (1 thread), and the big
     // product on 2 threads.
