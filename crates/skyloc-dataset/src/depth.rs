@@ -230,14 +230,96 @@ struct Rec {
     fy: f64,
 }
 
+impl Rec {
+    const EMPTY: Self = Self {
+        z: f64::NEG_INFINITY,
+        fx: 0.0,
+        fy: 0.0,
+    };
+}
+
+/// In-grid points grouped by grid row, input order kept within a row.
+struct RowBins {
+    /// `starts[r]..starts[r + 1]` indexes row `r`'s points in `pts`.
+    starts: Vec<usize>,
+    /// `(u, t, z)`: column and row coordinates in pixels, and height.
+    pts: Vec<[f64; 3]>,
+    width: usize,
+}
+
+impl RowBins {
+    fn new(
+        points: &[[f64; 3]],
+        (x0, y_top, pw, ph): (f64, f64, f64, f64),
+        w: usize,
+        h: usize,
+    ) -> Self {
+        let (wf, hf) = (w as f64, h as f64);
+        let locate = |p: &[f64; 3]| -> Option<(usize, [f64; 3])> {
+            if !p.iter().all(|v| v.is_finite()) {
+                return None;
+            }
+            let u = (p[0] - x0) / pw;
+            let t = (y_top - p[1]) / ph;
+            if !((0.0..=wf).contains(&u) && (0.0..=hf).contains(&t)) {
+                return None;
+            }
+            Some(((t as usize).min(h - 1), [u, t, p[2]]))
+        };
+        // Two passes over the points (count, then place), each locating
+        // the point again: cheaper than keeping N located records.
+        let mut starts = vec![0usize; h + 1];
+        for p in points {
+            if let Some((r, _)) = locate(p) {
+                starts[r + 1] += 1;
+            }
+        }
+        for r in 0..h {
+            starts[r + 1] += starts[r];
+        }
+        let mut fill = starts.clone();
+        let mut pts = vec![[0.0; 3]; starts[h]];
+        for p in points {
+            if let Some((r, q)) = locate(p) {
+                pts[fill[r]] = q;
+                fill[r] += 1;
+            }
+        }
+        Self {
+            starts,
+            pts,
+            width: w,
+        }
+    }
+
+    /// The highest point of every cell of row `r` (first on ties), with
+    /// its offsets from the cell centre, into `best` (`width` long).
+    fn winners(&self, r: usize, best: &mut [Rec]) {
+        best.fill(Rec::EMPTY);
+        let (a, b) = (self.starts[r], self.starts[r + 1]);
+        for &[u, t, z] in &self.pts[a..b] {
+            let c = (u as usize).min(self.width - 1);
+            let rec = &mut best[c];
+            if z > rec.z {
+                *rec = Rec {
+                    z,
+                    fx: u - c as f64 - 0.5,
+                    fy: t - r as f64 - 0.5,
+                };
+            }
+        }
+    }
+}
+
 /// Our top-down splat (see the module docs). Errors on an empty cloud,
 /// a zero or oversized grid, or bad bounds; points outside the grid and
 /// non-finite points are ignored. Deterministic and independent of the
 /// thread count.
 ///
-/// Cost: one pass over the points (the per-cell reduction keeps the
-/// highest point and its offsets), then `O(W*H)` for [`SplatKernel::Box`] whatever
-/// its size (two-channel separable prefix sums), `O(W*H*K^2)` for
+/// Cost: the points are binned by grid row (a counting sort), each row's
+/// cells keep their highest point and its offsets, then `O(W*H)` for
+/// [`SplatKernel::Box`] whatever its size (two-channel separable prefix
+/// sums streamed row by row, no `W x H` intermediate), `O(W*H*K^2)` for
 /// [`SplatKernel::InverseDistance`]. A pixel is valid when its window
 /// holds an occupied cell, tested exactly as "weight sum > 0".
 pub fn splat(points: &[[f64; 3]], params: &SplatParams) -> Result<DepthMap> {
@@ -255,89 +337,83 @@ pub fn splat(points: &[[f64; 3]], params: &SplatParams) -> Result<DepthMap> {
         return Err(Error::params("splat: no finite point"));
     }
     let (x0, y_top, pw, ph) = grid_bounds(points, params)?;
-    let (wf, hf) = (w as f64, h as f64);
-    // Reduction: the highest point per cell (first on ties), stored with
-    // its sub-pixel offsets so that later passes are sequential scans.
-    let mut recs = vec![
-        Rec {
-            z: f64::NEG_INFINITY,
-            fx: 0.0,
-            fy: 0.0
-        };
-        w * h
-    ];
-    for p in points {
-        if !finite(p) {
-            continue;
-        }
-        let u = (p[0] - x0) / pw;
-        let t = (y_top - p[1]) / ph;
-        if !((0.0..=wf).contains(&u) && (0.0..=hf).contains(&t)) {
-            continue;
-        }
-        let (c, r) = ((u as usize).min(w - 1), (t as usize).min(h - 1));
-        let rec = &mut recs[r * w + c];
-        if p[2] > rec.z {
-            *rec = Rec {
-                z: p[2],
-                fx: u - c as f64 - 0.5,
-                fy: t - r as f64 - 0.5,
-            };
-        }
-    }
     let sign = match params.value {
         SplatValue::Height => 1.0,
         SplatValue::Depth => -1.0,
     };
-    let cell = |k: usize| -> Option<Cell> {
-        let rec = recs.get(k)?;
+    // The in-grid points binned by grid row (a stable counting sort, so a
+    // row keeps input order), as (u, t, z) in pixel units: every later
+    // pass works on one row at a time, in cache, and no W x H record grid
+    // is needed.
+    let bins = RowBins::new(points, (x0, y_top, pw, ph), w, h);
+    let mut best = vec![Rec::EMPTY; w];
+    // Values relative to the smallest occupied value keep the sums small.
+    let mut base = f64::INFINITY;
+    for r in 0..h {
+        bins.winners(r, &mut best);
+        for rec in best.iter().filter(|b| b.z > f64::NEG_INFINITY) {
+            base = base.min(sign * rec.z);
+        }
+    }
+    if !base.is_finite() {
+        return Err(Error::params("splat: no point falls inside the grid"));
+    }
+    let cell_of = |rec: &Rec| -> Option<Cell> {
         (rec.z > f64::NEG_INFINITY).then_some(Cell {
             v: sign * rec.z,
             fx: rec.fx,
             fy: rec.fy,
         })
     };
-    // Values relative to the smallest occupied value keep the sums small.
-    let base = (0..w * h)
-        .filter_map(cell)
-        .map(|c| c.v)
-        .fold(f64::INFINITY, f64::min);
-    if !base.is_finite() {
-        return Err(Error::params("splat: no point falls inside the grid"));
-    }
-    let sums: Vec<[f64; 2]> = match params.kernel {
-        SplatKernel::Box { half } => {
-            let pairs: Vec<[f64; 2]> = (0..w * h)
-                .map(|k| match cell(k) {
-                    Some(c) => {
-                        let s = 1.0 / (c.fx * c.fx + c.fy * c.fy + eps);
-                        [s * (c.v - base), s]
-                    }
-                    None => [0.0; 2],
-                })
-                .collect();
-            boxsum::box_sum2(&pairs, w, h, half)
-        }
-        SplatKernel::InverseDistance { half } => {
-            let cells: Vec<Option<Cell>> = (0..w * h).map(cell).collect();
-            idw(&cells, w, h, half, eps, base)
-        }
-    };
-    let (data, valid): (Vec<f32>, Vec<bool>) = sums
-        .par_iter()
-        .map(|&[n, d]| {
-            if d > 0.0 {
-                ((base + n / d) as f32, true)
-            } else {
-                (0.0, false)
-            }
-        })
-        .unzip();
+    let mut data = vec![0f32; w * h];
+    let mut valid = vec![false; w * h];
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for (&v, &ok) in data.iter().zip(&valid) {
-        if ok {
+    let mut put = |k: usize, [n, d]: [f64; 2]| {
+        if d > 0.0 {
+            let v = (base + n / d) as f32;
+            data[k] = v;
+            valid[k] = true;
             lo = lo.min(f64::from(v));
             hi = hi.max(f64::from(v));
+        }
+    };
+    match params.kernel {
+        SplatKernel::Box { half } => {
+            // Streamed: the weighted pairs of a row are made as the box
+            // sum asks for them, and its output rows are finished at once
+            // (the same bits as the whole-grid prefix sums).
+            boxsum::box_sum2_streamed(
+                w,
+                h,
+                half,
+                |r, row| {
+                    bins.winners(r, &mut best);
+                    for (o, rec) in row.iter_mut().zip(&best) {
+                        *o = match cell_of(rec) {
+                            Some(c) => {
+                                let s = 1.0 / (c.fx * c.fx + c.fy * c.fy + eps);
+                                [s * (c.v - base), s]
+                            }
+                            None => [0.0; 2],
+                        };
+                    }
+                },
+                |r, sums| {
+                    for (c, &v) in sums.iter().enumerate() {
+                        put(r * w + c, v);
+                    }
+                },
+            );
+        }
+        SplatKernel::InverseDistance { half } => {
+            let mut cells: Vec<Option<Cell>> = Vec::with_capacity(w * h);
+            for r in 0..h {
+                bins.winners(r, &mut best);
+                cells.extend(best.iter().map(cell_of));
+            }
+            for (k, v) in idw(&cells, w, h, half, eps, base).into_iter().enumerate() {
+                put(k, v);
+            }
         }
     }
     let scale = if hi > lo {

@@ -189,6 +189,10 @@ impl std::hash::Hasher for MortonHasher {
     }
 }
 
+/// Voxel code -> index of its accumulator.
+type VoxelSlots =
+    std::collections::HashMap<u64, usize, std::hash::BuildHasherDefault<MortonHasher>>;
+
 /// 2^64 / golden ratio.
 const FIB_HASH: u64 = 0x9E37_79B9_7F4A_7C15;
 /// Moves the well-mixed high bits down, where the table indexes.
@@ -200,8 +204,7 @@ const FIB_ROTATE: u32 = 29;
 /// the same as sorting every point by (code, index), without the sort of N
 /// keys.
 fn voxel_downsample_hashed(points: &[[f64; 3]], voxel: f64, min: [f64; 3]) -> Vec<[f64; 3]> {
-    let mut slot: std::collections::HashMap<u64, usize, std::hash::BuildHasherDefault<MortonHasher>> =
-        Default::default();
+    let mut slot: VoxelSlots = Default::default();
     let mut acc: Vec<(u64, [f64; 3], u64)> = Vec::new();
     for p in points.iter().filter(|p| is_finite_point(p)) {
         let c = |k: usize| (((p[k] - min[k]) / voxel).floor() as i64) as u64;
@@ -211,8 +214,8 @@ fn voxel_downsample_hashed(points: &[[f64; 3]], voxel: f64, min: [f64; 3]) -> Ve
             acc.len() - 1
         });
         if let Some(a) = acc.get_mut(i) {
-            for k in 0..3 {
-                a.1[k] += p[k];
+            for (s, v) in a.1.iter_mut().zip(p) {
+                *s += v;
             }
             a.2 += 1;
         }

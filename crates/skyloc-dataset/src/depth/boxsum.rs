@@ -1,8 +1,11 @@
 //! Window sums over row-major `width x height` grids with zero borders.
 //!
-//! - [`box_sum2`]: the `(2h+1)^2` box sum of two channels in `O(W*H)`
-//!   whatever `h`, by separable prefix sums (rows, then columns) in `f64`,
-//!   with results independent of the thread count.
+//! - [`box_sum2_streamed`]: the `(2h+1)^2` box sum of two channels in
+//!   `O(W*H)` whatever `h`, by separable prefix sums (rows, then columns)
+//!   in `f64`, streamed row by row through a ring of `2h + 2` column-prefix
+//!   rows (what `splat` uses); `box_sum2` (tests only) is the same
+//!   arithmetic over whole-grid buffers, and the tests check the two agree
+//!   bit for bit.
 //! - [`box_sum_ordered`]: the same sum by explicit shifted additions, in
 //!   the order of the numpy reference (`dx` ascending along rows, then `dy`
 //!   ascending along columns), bit-identical to it; `O(W*H*h)`.
@@ -13,6 +16,7 @@
 use rayon::prelude::*;
 
 /// Rows per parallel task (fixed, so results never depend on threads).
+#[cfg(test)]
 const ROWS_PER_TASK: usize = 16;
 
 /// Box sums of half-width `h` (window `(2h+1) x (2h+1)`, zero outside) of
@@ -25,6 +29,7 @@ const ROWS_PER_TASK: usize = 16;
 /// A window holding only zeros gives exactly 0 (prefix differences over a
 /// run of zeros cancel exactly), so "sum > 0" is an exact support test for
 /// non-negative data.
+#[cfg(test)]
 pub(crate) fn box_sum2(data: &[[f64; 2]], width: usize, height: usize, h: usize) -> Vec<[f64; 2]> {
     debug_assert_eq!(data.len(), width * height);
     if width == 0 || height == 0 || data.len() != width * height {
@@ -63,6 +68,64 @@ pub(crate) fn box_sum2(data: &[[f64; 2]], width: usize, height: usize, h: usize)
             }
         });
     out
+}
+
+/// [`box_sum2`] streamed row by row, with the same arithmetic (so the same
+/// bits) but without any `W x H` buffer: `fill_row(r, row)` supplies input
+/// row `r`, and `emit_row(r, sums)` receives output row `r`, in order. Only
+/// the `2h + 2` column-prefix rows a window spans are kept (a ring), so the
+/// memory is `O(W * h)` and the pass stays in cache. Serial.
+pub(crate) fn box_sum2_streamed(
+    width: usize,
+    height: usize,
+    h: usize,
+    mut fill_row: impl FnMut(usize, &mut [[f64; 2]]),
+    mut emit_row: impl FnMut(usize, &[[f64; 2]]),
+) {
+    if width == 0 || height == 0 {
+        return;
+    }
+    let ring = 2 * h + 2;
+    // col[(i % ring) * width + c] = C[i][c], C[0] = 0.
+    let mut col = vec![[0.0f64; 2]; ring * width];
+    let mut prefix = vec![[0.0f64; 2]; width + 1];
+    let mut row = vec![[0.0f64; 2]; width];
+    let mut out = vec![[0.0f64; 2]; width];
+    let mut next_out = 0;
+    for r in 0..height {
+        fill_row(r, &mut row);
+        let mut acc = [0.0f64; 2];
+        for (p, v) in prefix[1..].iter_mut().zip(&row) {
+            acc = [acc[0] + v[0], acc[1] + v[1]];
+            *p = acc;
+        }
+        let (prev, cur) = ((r % ring) * width, ((r + 1) % ring) * width);
+        for c in 0..width {
+            let hi = prefix[(c + h + 1).min(width)];
+            let lo = prefix[c.saturating_sub(h)];
+            let p = col[prev + c];
+            col[cur + c] = [p[0] + (hi[0] - lo[0]), p[1] + (hi[1] - lo[1])];
+        }
+        // Output row o needs C[min(o + h + 1, H)] (now available) and
+        // C[o - h] (still in the ring).
+        let i = r + 1;
+        let last = if i == height {
+            height
+        } else {
+            i.saturating_sub(h)
+        };
+        while next_out < last {
+            let o = next_out;
+            let top = ((o + h + 1).min(height) % ring) * width;
+            let bot = (o.saturating_sub(h) % ring) * width;
+            for (c, v) in out.iter_mut().enumerate() {
+                let (b, t) = (col[top + c], col[bot + c]);
+                *v = [b[0] - t[0], b[1] - t[1]];
+            }
+            emit_row(o, &out);
+            next_out += 1;
+        }
+    }
 }
 
 /// Box sum by shifted additions in the numpy reference's order.
@@ -173,6 +236,34 @@ mod tests {
                 if u < 0.3 { u * 1.0e6 + 1234.5 } else { 0.0 }
             })
             .collect()
+    }
+
+    #[test]
+    fn streamed_box_equals_box_sum2_bit_for_bit() {
+        for (w, hgt) in [(37, 23), (5, 40), (1, 1), (64, 3), (3, 64)] {
+            let d = sparse(w, hgt);
+            let pairs: Vec<[f64; 2]> = d
+                .iter()
+                .map(|&v| [v * 1.7, f64::from(u8::from(v != 0.0))])
+                .collect();
+            for h in [0, 1, 2, 5, 20, 50] {
+                let a = box_sum2(&pairs, w, hgt, h);
+                let mut b = Vec::new();
+                let mut rows = Vec::new();
+                box_sum2_streamed(
+                    w,
+                    hgt,
+                    h,
+                    |r, row| row.copy_from_slice(&pairs[r * w..(r + 1) * w]),
+                    |r, out| {
+                        rows.push(r);
+                        b.extend_from_slice(out);
+                    },
+                );
+                assert_eq!(rows, (0..hgt).collect::<Vec<_>>(), "{w}x{hgt} h={h}");
+                assert_eq!(a, b, "{w}x{hgt} h={h}");
+            }
+        }
     }
 
     #[test]
