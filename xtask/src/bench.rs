@@ -38,7 +38,7 @@ pub enum BenchTask {
         install_peers: bool,
     },
     /// Every benchmark (retrieval, pairing, depth, rendering, inference,
-    /// enhancement, localisation, then ICP), with the Python/C++ peers
+    /// enhancement, EffiVGG descriptors, localisation, then ICP), with the Python/C++ peers
     /// when installed; the tables go into one Markdown file.
     All {
         /// Python environment with the reference libraries.
@@ -74,7 +74,7 @@ struct Example {
 }
 
 /// Everything `bench all` runs, in order.
-const EXAMPLES: [Example; 7] = [
+const EXAMPLES: [Example; 8] = [
     Example {
         title: "Retrieval evaluation (streaming GEMM engine)",
         package: "skyloc-metrics",
@@ -114,6 +114,13 @@ const EXAMPLES: [Example; 7] = [
         title: "Low-light enhancer, frames/s",
         package: "skyloc-enhance",
         example: "bench_enhance",
+        features: "onnxruntime",
+        args: &[],
+    },
+    Example {
+        title: "EffiVGG descriptors at 384 x 384: fused vs multi-branch",
+        package: "skyloc-features",
+        example: "bench_features",
         features: "onnxruntime",
         args: &[],
     },
@@ -300,6 +307,12 @@ fn bench_icp_with(sizes: &str, venv: &Path, examples: Option<&Path>) -> anyhow::
         );
         return Ok(());
     }
+    if let Some(e) = python_import_error(&python, "open3d") {
+        eprintln!(
+            "open3d is not importable from {} ({e}): no Open3D rows (on Debian its wheel needs the libusb-1.0-0 package)",
+            python.display()
+        );
+    }
     let status = Command::new(&python)
         .arg(
             root.join("crates")
@@ -371,11 +384,26 @@ struct Peers {
 }
 
 fn python_can_import(python: &Path, module: &str) -> bool {
-    Command::new(python)
+    python_import_error(python, module).is_none()
+}
+
+/// Why `import module` fails under `python` (the last line of the
+/// traceback), or `None` when it imports.
+fn python_import_error(python: &Path, module: &str) -> Option<String> {
+    match Command::new(python)
         .args(["-c", &format!("import {module}")])
         .output()
-        .map(|o| o.status.success())
-        .unwrap_or(false)
+    {
+        Ok(o) if o.status.success() => None,
+        Ok(o) => Some(
+            String::from_utf8_lossy(&o.stderr)
+                .lines()
+                .last()
+                .unwrap_or("import failed")
+                .to_string(),
+        ),
+        Err(e) => Some(e.to_string()),
+    }
 }
 
 fn find_peers(venv: &Path, install: bool) -> anyhow::Result<Option<Peers>> {

@@ -3,8 +3,11 @@
 //! `SKYLOC_ORT_LIB`) ONNX Runtime, 1 and 2 threads, images/s at SIZE x SIZE.
 //!
 //! `cargo run --release -p skyloc-features --example bench_features
-//! [--features onnxruntime] -- FUSED.onnx MULTIBRANCH.onnx [SIZE] [BATCH]`
-//! (a run folder of `skyloc train features` has both files). The dev profile
+//! [--features onnxruntime] -- [FUSED.onnx MULTIBRANCH.onnx [SIZE] [BATCH]]`
+//! (a run folder of `skyloc train features` has both files). Without
+//! files it times the shipped fused model against a multi-branch graph of
+//! the same architecture (seeded weights: the speed does not depend on
+//! them), written to a temporary folder. The dev profile
 //! builds tract and ort at opt-level 3, so `target/debug/examples/` measures
 //! the same kernels.
 
@@ -24,13 +27,53 @@ const DEFAULT_BATCH: usize = 8;
 const WARMUP: usize = 1;
 /// Timed calls.
 const REPEAT: usize = 4;
+/// Weight seed of the multi-branch graph built when no files are given.
+const MULTIBRANCH_SEED: u64 = 1;
+
+/// Removes the temporary folder when dropped.
+struct TempDir(PathBuf);
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
 
 fn main() -> Result<()> {
-    let args: Vec<String> = std::env::args().collect();
+    let mut args: Vec<String> = std::env::args().collect();
+    let _tmp;
+    if args.len() < 3 {
+        let dir =
+            std::env::temp_dir().join(format!("skyloc-bench-features-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).map_err(|e| Error::Param {
+            name: "temp dir",
+            reason: format!("{}: {e}", dir.display()),
+        })?;
+        let p = skyloc_features::builtin::params()?;
+        let multi_graph = skyloc_features::model::build_train(&p, MULTIBRANCH_SEED)?;
+        let (fused, multi) = (
+            dir.join("effivgg.onnx"),
+            dir.join("effivgg-multibranch.onnx"),
+        );
+        skyloc_core::fsutil::write_bytes_atomic(&fused, skyloc_features::builtin::MODEL)?;
+        skyloc_nn::onnx::write_onnx(&multi_graph, &multi)?;
+        println!(
+            "shipped fused EffiVGG vs a multi-branch graph of its architecture (seeded weights)"
+        );
+        args.truncate(1);
+        args.push(fused.display().to_string());
+        args.push(multi.display().to_string());
+        args.push(
+            skyloc_features::builtin::input_size()?
+                .max(DEFAULT_SIZE)
+                .to_string(),
+        );
+        _tmp = TempDir(dir);
+    }
     let [_, fused, multi, ..] = args.as_slice() else {
         return Err(Error::Param {
             name: "args",
-            reason: "usage: bench_features FUSED.onnx MULTIBRANCH.onnx [SIZE] [BATCH]".into(),
+            reason: "usage: bench_features [FUSED.onnx MULTIBRANCH.onnx [SIZE] [BATCH]]".into(),
         });
     };
     let size = args

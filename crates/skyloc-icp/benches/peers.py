@@ -19,7 +19,8 @@ import small_gicp
 
 try:
     import open3d as o3d
-except Exception:  # noqa: BLE001 - open3d is optional
+except Exception as e:  # noqa: BLE001 - open3d is optional
+    print(f"open3d is not importable ({e}): no Open3D rows", file=sys.stderr)
     o3d = None
 
 REPS = 5
