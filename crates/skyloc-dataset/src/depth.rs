@@ -348,6 +348,9 @@ pub fn splat(points: &[[f64; 3]], params: &SplatParams) -> Result<DepthMap> {
     let bins = RowBins::new(points, (x0, y_top, pw, ph), w, h);
     let mut best = vec![Rec::EMPTY; w];
     // Values relative to the smallest occupied value keep the sums small.
+    // The winners of each row are found twice (here and when the box sum
+    // asks for the row): a second pass over the binned points is cheaper
+    // than keeping a W x H grid of them, and gives the same records.
     let mut base = f64::INFINITY;
     for r in 0..h {
         bins.winners(r, &mut best);
