@@ -489,6 +489,20 @@ pub fn evaluate_groups(
     distance: Option<&dyn GalleryDistance>,
     cfg: &RetrievalConfig,
 ) -> Result<GroupedMetrics> {
+    let groups = evaluate_by(outcomes, labels, gallery_len, distance, cfg)?;
+    let all = evaluate(outcomes, None, gallery_len, distance, cfg)?;
+    Ok(GroupedMetrics { all, groups })
+}
+
+/// The per-group part of [`evaluate_groups`] for any ordered label type
+/// (e.g. zoom levels as integers), without the pooled metrics.
+pub fn evaluate_by<K: Ord + Clone>(
+    outcomes: &[QueryOutcome],
+    labels: &[K],
+    gallery_len: usize,
+    distance: Option<&dyn GalleryDistance>,
+    cfg: &RetrievalConfig,
+) -> Result<BTreeMap<K, RetrievalMetrics>> {
     if labels.len() != outcomes.len() {
         return Err(Error::invalid(format!(
             "{} group labels for {} queries",
@@ -496,18 +510,17 @@ pub fn evaluate_groups(
             outcomes.len()
         )));
     }
-    let all = evaluate(outcomes, None, gallery_len, distance, cfg)?;
-    let mut members: BTreeMap<&str, Vec<usize>> = BTreeMap::new();
+    let mut members: BTreeMap<&K, Vec<usize>> = BTreeMap::new();
     for (i, l) in labels.iter().enumerate() {
-        members.entry(l.as_str()).or_default().push(i);
+        members.entry(l).or_default().push(i);
     }
     let mut groups = BTreeMap::new();
     for (label, idx) in members {
         let sub: Vec<QueryOutcome> = idx.iter().map(|&i| outcomes[i].clone()).collect();
         let m = evaluate(&sub, Some(&idx), gallery_len, distance, cfg)?;
-        groups.insert(label.to_string(), m);
+        groups.insert(label.clone(), m);
     }
-    Ok(GroupedMetrics { all, groups })
+    Ok(groups)
 }
 
 /// Label of an altitude band: `edges` ascending, e.g. `[100, 200, 300]`

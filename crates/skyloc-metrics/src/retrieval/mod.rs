@@ -18,7 +18,7 @@ pub use engine::{
 pub use metrics::{
     AccuracyAtDistance, AtK, GalleryDistance, GeodesicDistance, GroupedMetrics, NOT_RANKED,
     PlanarDistance, QueryOutcome, RecallTopPercent, RetrievalConfig, RetrievalMetrics,
-    SpatialMetrics, altitude_band, evaluate, evaluate_groups, python_round,
+    SpatialMetrics, altitude_band, evaluate, evaluate_by, evaluate_groups, python_round,
 };
 pub mod task;
 

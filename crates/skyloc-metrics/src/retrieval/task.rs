@@ -15,7 +15,7 @@ use super::io::{
 };
 use super::metrics::{
     GalleryDistance, GeodesicDistance, PlanarDistance, RetrievalConfig, RetrievalMetrics,
-    altitude_band, evaluate, evaluate_groups,
+    altitude_band, evaluate, evaluate_by,
 };
 use crate::{Error, Result};
 
@@ -358,7 +358,7 @@ pub fn evaluate_gta(
                 .iter()
                 .map(|&v| altitude_band(v, &inputs.altitude_edges))
                 .collect();
-            evaluate_groups(&outcomes, &labels, n_gallery, dist, cfg)?.groups
+            evaluate_by(&outcomes, &labels, n_gallery, dist, cfg)?
         }
         _ => BTreeMap::new(),
     };
@@ -371,19 +371,7 @@ pub fn evaluate_gta(
     };
     let zooms: Option<Vec<u32>> = resolved.best_positive.iter().map(|&g| zoom_of(g)).collect();
     let by_zoom = match zooms {
-        Some(z) => {
-            let labels: Vec<String> = z.iter().map(|v| format!("{v:010}")).collect();
-            evaluate_groups(&outcomes, &labels, n_gallery, dist, cfg)?
-                .groups
-                .into_iter()
-                .map(|(label, m)| {
-                    label
-                        .parse::<u32>()
-                        .map(|z| (z, m))
-                        .map_err(|e| Error::invalid(format!("zoom label '{label}': {e}")))
-                })
-                .collect::<Result<BTreeMap<_, _>>>()?
-        }
+        Some(z) => evaluate_by(&outcomes, &z, n_gallery, dist, cfg)?,
         None => BTreeMap::new(),
     };
     let mut conventions = Conventions::retrieval(cfg);
