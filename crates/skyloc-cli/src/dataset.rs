@@ -77,6 +77,18 @@ enum FootprintArg {
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
+enum SchemeArg {
+    /// GTA-UAV `{z}_0_{x}_{y}.png` at `--zooms` (automatic without).
+    Gta,
+    /// UAV-VisLoc `{area}_{z}_{x:03}_{y:03}.png`, every zoom of the
+    /// pyramid; pair files hold `[lat, lon]` (`drone_loc_lat_lon`).
+    Visloc,
+    /// Web Mercator `{z}/{x}/{y}.png` at `--zooms` (needs a UTM or
+    /// EPSG:4326 map).
+    WebMercator,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
 enum CandidatesArg {
     /// Every tile meeting the footprint (spatial index).
     Index,
@@ -98,9 +110,16 @@ pub struct BuildArgs {
     /// "parameters"); the flags below override it.
     #[arg(long)]
     params: Option<PathBuf>,
-    /// Zoom levels (GTA-UAV scheme).
+    /// Tile scheme (default: GTA-UAV).
+    #[arg(long, value_enum)]
+    scheme: Option<SchemeArg>,
+    /// Zoom levels (GTA-UAV and Web Mercator schemes).
     #[arg(long, value_delimiter = ',')]
     zooms: Option<Vec<u32>>,
+    /// Area name of UAV-VisLoc tiles (default: the first frame's sequence,
+    /// which the UAV-VisLoc importer sets to the area id).
+    #[arg(long)]
+    area: Option<String>,
     /// Footprint model.
     #[arg(long, value_enum)]
     footprint: Option<FootprintArg>,
@@ -134,7 +153,10 @@ pub struct BuildArgs {
     quiet: bool,
 }
 
-fn params_from(args: &BuildArgs) -> anyhow::Result<BuildParams> {
+fn params_from(
+    args: &BuildArgs,
+    flight: &skyloc_core::flight::Flight,
+) -> anyhow::Result<BuildParams> {
     let mut p = match &args.params {
         Some(path) => {
             let text = std::fs::read_to_string(path)
@@ -145,8 +167,49 @@ fn params_from(args: &BuildArgs) -> anyhow::Result<BuildParams> {
         }
         None => BuildParams::default(),
     };
-    if let Some(z) = &args.zooms {
-        p.tiles.scheme = skyloc_dataset::tiles::TileScheme::Gta { zooms: z.clone() };
+    {
+        use skyloc_dataset::tiles::TileScheme;
+        let zooms = || args.zooms.clone().unwrap_or_default();
+        match args.scheme {
+            Some(SchemeArg::Gta) => p.tiles.scheme = TileScheme::Gta { zooms: zooms() },
+            Some(SchemeArg::WebMercator) => {
+                if args.zooms.as_ref().is_none_or(Vec::is_empty) {
+                    return Err(crate::BadInput(
+                        "--scheme web-mercator needs --zooms (e.g. --zooms 16,17)".to_owned(),
+                    )
+                    .into());
+                }
+                p.tiles.scheme = TileScheme::WebMercator { zooms: zooms() };
+            }
+            Some(SchemeArg::Visloc) => {
+                if args.zooms.is_some() {
+                    return Err(crate::BadInput(
+                        "--zooms does not apply to --scheme visloc (it cuts every level of the pyramid)"
+                            .to_owned(),
+                    )
+                    .into());
+                }
+                let area = args
+                    .area
+                    .clone()
+                    .or_else(|| flight.frames.first().and_then(|f| f.sequence.clone()))
+                    .ok_or_else(|| {
+                        crate::BadInput(
+                            "--scheme visloc needs --area (the frames have no sequence name)"
+                                .to_owned(),
+                        )
+                    })?;
+                p.tiles.scheme = TileScheme::VisLoc { area };
+            }
+            None => {
+                if let Some(z) = &args.zooms {
+                    p.tiles.scheme = TileScheme::Gta { zooms: z.clone() };
+                }
+            }
+        }
+        if args.area.is_some() && !matches!(p.tiles.scheme, TileScheme::VisLoc { .. }) {
+            return Err(crate::BadInput("--area needs --scheme visloc".to_owned()).into());
+        }
     }
     if let Some(f) = args.footprint {
         p.footprint = match f {
@@ -294,8 +357,8 @@ fn print_report(out: &Path, report: &build::BuildReport) {
 pub fn run(cmd: DatasetCommand) -> anyhow::Result<()> {
     match cmd {
         DatasetCommand::Build(args) => {
-            let params = params_from(&args)?;
             let input = BuildInput::open(&args.flight)?;
+            let params = params_from(&args, &input.flight)?;
             let bars = Bars::new(args.quiet);
             let progress = |p: Progress<'_>| bars.update(p);
             let report = match &args.shard {

@@ -662,3 +662,37 @@ fn report_of_a_small_flight_has_tables_figures_and_is_deterministic() {
     assert_eq!(r.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&r.stderr).contains("missing.json"));
 }
+
+#[test]
+fn dataset_build_scheme_flags() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).to_string_lossy().into_owned();
+    let (flight, ds) = (p("flight"), p("ds"));
+    skyloc_ok(&[
+        "sim",
+        "flight",
+        "-o",
+        &flight,
+        "--frames",
+        "2",
+        "--size-px",
+        "64",
+        "48",
+    ]);
+    let fails = |args: &[&str], needle: &str| {
+        let mut all = vec!["dataset", "build", &flight, "-o", &ds, "--quiet"];
+        all.extend_from_slice(args);
+        let out = skyloc(&all);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(needle), "{args:?}: {err}");
+    };
+    fails(
+        &["--scheme", "visloc", "--zooms", "3"],
+        "--zooms does not apply",
+    );
+    fails(&["--area", "03"], "--area needs --scheme visloc");
+    fails(&["--scheme", "web-mercator"], "needs --zooms");
+    // Nothing was written by the refused commands.
+    assert!(!Path::new(&ds).exists());
+}

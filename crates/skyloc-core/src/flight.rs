@@ -125,10 +125,18 @@ impl FlightCamera {
 }
 
 /// The map of the area: lists of GeoTIFF files forming a mosaic (one file
-/// for small maps), all in the flight's CRS.
+/// for small maps), in the flight's CRS. The ortho alone may be in another
+/// CRS that converts to lon/lat (a UTM zone or EPSG:4326, as the UAV-VisLoc
+/// satellite maps); its georeference is then the file's or
+/// [`ortho_georef`](Self::ortho_georef).
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FlightMap {
+    /// The georeference of a single ortho file, overriding the file's own
+    /// (for maps whose georeference is published beside the image, e.g.
+    /// the UAV-VisLoc range CSV).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ortho_georef: Option<MapGeoref>,
     /// Ortho (satellite-like) RGB raster tiles.
     #[serde(default)]
     pub ortho: Vec<String>,
@@ -145,6 +153,16 @@ pub struct FlightMap {
     /// Names of the label classes, index = class value.
     #[serde(default)]
     pub label_names: Vec<String>,
+}
+
+/// A raster's CRS and pixel-to-map transform, given in the flight file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MapGeoref {
+    /// The CRS of the raster's map coordinates.
+    pub crs: Crs,
+    /// Pixel (corner convention) to map coordinates.
+    pub geotransform: crate::raster::GeoTransform,
 }
 
 /// A world-to-camera pose as stored: scalar-first unit quaternion and
@@ -322,6 +340,21 @@ impl Flight {
             .chain(&self.map.cloud);
         for rel in map_files {
             check_path(folder, "map", rel)?;
+        }
+        if let Some(g) = &self.map.ortho_georef {
+            if self.map.ortho.len() != 1 {
+                return Err(bad(format!(
+                    "map.ortho_georef needs exactly one ortho file (found {})",
+                    self.map.ortho.len()
+                )));
+            }
+            let c = &g.geotransform.coeffs;
+            let det = c[1] * c[5] - c[2] * c[4];
+            if c.iter().any(|v| !v.is_finite()) || det == 0.0 {
+                return Err(bad(format!(
+                    "map.ortho_georef: geotransform {c:?} is not finite and invertible"
+                )));
+            }
         }
         let mut names = BTreeSet::new();
         for frame in &self.frames {

@@ -26,9 +26,10 @@ pub const GTA_PUBLISHED_VFOV_DEG: f64 = 59.0;
 /// The published JSON `height` is this much lower than the height used for
 /// the footprints (`h = height + 10`).
 pub const GTA_PUBLISHED_HEIGHT_OFFSET: f64 = 10.0;
-/// UAV-VisLoc FoV across the heading (the reference's `FOV_H`), degrees.
+/// UAV-VisLoc FoV along the heading (the reference's `FOV_H`, which
+/// multiplies the heading axis), degrees.
 pub const VISLOC_HFOV_DEG: f64 = 33.48;
-/// UAV-VisLoc FoV along the heading (the reference's `FOV_V`), degrees.
+/// UAV-VisLoc FoV across the heading (the reference's `FOV_V`), degrees.
 pub const VISLOC_VFOV_DEG: f64 = 48.44;
 /// Earth radius of the UAV-VisLoc metre-to-degree conversion.
 pub const VISLOC_EARTH_RADIUS_M: f64 = 6_378_137.0;
@@ -211,12 +212,13 @@ pub fn gta_published_input(metadata: &DroneMetadata, cx: f64, cy: f64) -> GtaFoo
 /// reference's order top-left, top-right, bottom-left, bottom-right (not a
 /// convex order; top-left, top-right, bottom-right, bottom-left is).
 ///
-/// Half extents `h tan(33.48°/2)` **across** the heading and `h
-/// tan(48.44°/2)` **along** it: the reference's `FOV_H = 33.48` multiplies
-/// the (cos a, sin a) axis and `FOV_V = 48.44` the perpendicular one, with
-/// `a = (90 - heading) mod 360` (east = 0, north = 90). We keep that
-/// assignment exactly (even though a landscape camera's horizontal FoV is
-/// usually the larger one). Offsets in metres are converted with
+/// Half extents `h tan(33.48°/2)` **along** the heading and `h
+/// tan(48.44°/2)` **across** it: the reference's `FOV_H = 33.48` multiplies
+/// the (cos a, sin a) axis, which with `a = (90 - heading) mod 360` (east =
+/// 0, north = 90) is the heading direction, and `FOV_V = 48.44` the
+/// perpendicular one. We keep that assignment exactly: a landscape image
+/// whose top points along the heading, 48.44 deg wide and 33.48 deg tall
+/// (the importer's camera, `inputs::visloc`). Offsets in metres are converted with
 /// `dlat = dy / R`, `dlon = dx / (R cos lat)`, `R = 6378137`.
 pub fn visloc_footprint(lat: f64, lon: f64, height: f64, heading_deg: f64) -> [[f64; 2]; 4] {
     let hh = height * (VISLOC_HFOV_DEG.to_radians() / 2.0).tan();

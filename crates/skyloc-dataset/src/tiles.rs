@@ -274,6 +274,8 @@ impl TileIndex {
         filtered: Vec<TileRecord>,
     ) -> Self {
         tiles.sort_by_key(|t| (t.zoom, t.x, t.y));
+        let mut filtered = filtered;
+        filtered.sort_by_key(|t| (t.zoom, t.x, t.y));
         Self {
             scheme,
             map_size_px,
@@ -285,6 +287,69 @@ impl TileIndex {
             filtered,
             cache: OnceLock::new(),
         }
+    }
+
+    /// Joins the indices of the parts of one cut ([`cut_tiles_part`]):
+    /// the tiles and filtered tiles of all parts, sorted by (zoom, x, y).
+    /// The result equals the index of the whole cut.
+    ///
+    /// Errors when there is no part, when the parts disagree on the scheme,
+    /// map, georeference, CRS, loc frame or levels (they come from other
+    /// cuts), or when two parts hold the same tile.
+    pub fn merge(parts: Vec<TileIndex>) -> Result<TileIndex> {
+        let mut parts = parts.into_iter();
+        let Some(first) = parts.next() else {
+            return Err(Error::params("tiles: no tile index to merge"));
+        };
+        let TileIndex {
+            scheme,
+            map_size_px,
+            geo,
+            crs,
+            loc,
+            levels,
+            mut tiles,
+            mut filtered,
+            ..
+        } = first;
+        for (k, p) in parts.enumerate() {
+            if p.scheme != scheme
+                || p.map_size_px != map_size_px
+                || p.geo != geo
+                || p.crs != crs
+                || p.loc != loc
+                || p.levels != levels
+            {
+                return Err(Error::params(format!(
+                    "tiles: part {} of the merge was cut from another map or scheme",
+                    k + 1
+                )));
+            }
+            tiles.extend(p.tiles);
+            filtered.extend(p.filtered);
+        }
+        let mut keys: Vec<(u32, u32, u32)> = tiles
+            .iter()
+            .chain(&filtered)
+            .map(|t| (t.zoom, t.x, t.y))
+            .collect();
+        keys.sort_unstable();
+        if let Some(w) = keys.windows(2).find(|w| w[0] == w[1]) {
+            return Err(Error::params(format!(
+                "tiles: two parts of the merge hold tile (zoom {}, x {}, y {})",
+                w[0].0, w[0].1, w[0].2
+            )));
+        }
+        Ok(TileIndex::new(
+            scheme,
+            map_size_px,
+            geo,
+            crs,
+            loc,
+            levels,
+            tiles,
+            filtered,
+        ))
     }
 
     /// The layout of the GTA-UAV scheme on a square map of `map_px` pixels
@@ -542,6 +607,44 @@ fn map_to_lon_lat(crs: &Crs, p: [f64; 2]) -> Option<[f64; 2]> {
             Some([g.lon, g.lat])
         }
     }
+}
+
+/// Converts map coordinates between two CRSs that convert to lon/lat
+/// (WGS 84 UTM zones and EPSG:4326), through lon/lat: e.g. footprints from
+/// a flight's UTM frame into the frame of a lon/lat satellite map.
+#[derive(Debug, Clone, Copy)]
+pub struct CrsTransform {
+    from: Geographic,
+    to: Geographic,
+}
+
+impl CrsTransform {
+    /// The conversion from `from` to `to`; `None` when either does not
+    /// convert to lon/lat.
+    pub fn new(from: &Crs, to: &Crs) -> Option<Self> {
+        Some(Self {
+            from: geographic(from)?,
+            to: geographic(to)?,
+        })
+    }
+
+    /// `p` (x, y of `from`) in `to`.
+    pub fn apply(&self, p: [f64; 2]) -> [f64; 2] {
+        let [lon, lat] = match self.from {
+            Geographic::LonLat => p,
+            Geographic::Utm(z) => {
+                let g = utm_to_lon_lat(p[0], p[1], z);
+                [g.lon, g.lat]
+            }
+        };
+        lon_lat_to_map(self.to, lon, lat)
+    }
+}
+
+/// Lon/lat degrees of map coordinates `p` of `crs`; `None` when the CRS
+/// does not convert to lon/lat.
+pub fn lon_lat_of(crs: &Crs, p: [f64; 2]) -> Option<[f64; 2]> {
+    map_to_lon_lat(crs, p)
 }
 
 fn lon_lat_to_map(g: Geographic, lon: f64, lat: f64) -> [f64; 2] {
@@ -973,6 +1076,46 @@ pub fn cut_tiles(
     params: &TileParams,
     out_dir: &Path,
 ) -> Result<TileIndex> {
+    cut_tiles_part(map, scheme, params, out_dir, TilePart::WHOLE)
+}
+
+/// One part of the tiles of a scheme: tile number `j` of the scheme's
+/// fixed order (zoom as listed, then x, then y) belongs to part
+/// `j % count`, so `count` parts cut disjoint tiles and together cut all
+/// of them. [`TileIndex::merge`] joins the parts' indices.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TilePart {
+    /// This part, `0..count`.
+    pub index: usize,
+    /// Number of parts (at least 1).
+    pub count: usize,
+}
+
+impl TilePart {
+    /// Every tile.
+    pub const WHOLE: TilePart = TilePart { index: 0, count: 1 };
+
+    fn owns(&self, j: usize) -> bool {
+        j % self.count == self.index
+    }
+}
+
+/// [`cut_tiles`] for one [`TilePart`]: renders and writes only that part's
+/// tiles and returns their index (the levels, georeference and loc frame
+/// are those of the whole scheme).
+pub fn cut_tiles_part(
+    map: &MapSource,
+    scheme: &TileScheme,
+    params: &TileParams,
+    out_dir: &Path,
+    part: TilePart,
+) -> Result<TileIndex> {
+    if part.count == 0 || part.index >= part.count {
+        return Err(Error::params(format!(
+            "tiles: part {} of {} must satisfy 0 <= part < count",
+            part.index, part.count
+        )));
+    }
     if params.tile_px == 0 || params.tile_px > MAX_TILE_PX {
         return Err(Error::params(format!(
             "tiles: tile_px {} must be in 1..={MAX_TILE_PX}",
@@ -1125,6 +1268,12 @@ pub fn cut_tiles(
         TileScheme::WebMercator { .. } => crs.and_then(geographic),
         _ => None,
     };
+    let jobs: Vec<Job> = jobs
+        .into_iter()
+        .enumerate()
+        .filter(|(j, _)| part.owns(*j))
+        .map(|(_, job)| job)
+        .collect();
     let results: Vec<Result<Option<(bool, TileRecord)>>> = jobs
         .into_par_iter()
         .map(|job| {
@@ -1365,6 +1514,51 @@ mod tests {
         // Level 0 is 5 x 4 px of an 8 px tile: one tile.
         assert_eq!(a.level(0).unwrap().cols, 1);
         assert!(a.tiles.iter().all(|t| t.entropy.unwrap() >= 0.5));
+    }
+
+    #[test]
+    fn parts_cut_disjoint_tiles_and_merge_to_the_whole() {
+        let map = MapSource::from_raster(checker(40, 30)).unwrap();
+        let params = TileParams {
+            tile_px: 8,
+            min_entropy: Some(0.5),
+            write: false,
+            ..Default::default()
+        };
+        let scheme = TileScheme::VisLoc { area: "01".into() };
+        let nowhere = Path::new("/nonexistent");
+        let whole = cut_tiles(&map, &scheme, &params, nowhere).unwrap();
+        let parts: Vec<TileIndex> = (0..3)
+            .map(|index| {
+                cut_tiles_part(
+                    &map,
+                    &scheme,
+                    &params,
+                    nowhere,
+                    TilePart { index, count: 3 },
+                )
+                .unwrap()
+            })
+            .collect();
+        let sizes: Vec<usize> = parts.iter().map(|p| p.tiles.len()).collect();
+        assert!(sizes.iter().all(|&n| n > 0), "{sizes:?}");
+        assert_eq!(sizes.iter().sum::<usize>(), whole.tiles.len());
+        // In any order.
+        let mut shuffled = parts.clone();
+        shuffled.reverse();
+        assert_eq!(TileIndex::merge(shuffled).unwrap(), whole);
+        // The same part twice, parts of another cut, no part: errors.
+        let twice = vec![parts[0].clone(), parts[0].clone()];
+        let e = TileIndex::merge(twice).unwrap_err().to_string();
+        assert!(e.contains("two parts"), "{e}");
+        let other = cut_tiles(&map, &TileScheme::Gta { zooms: vec![1] }, &params, nowhere).unwrap();
+        let e = TileIndex::merge(vec![parts[0].clone(), other])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("another map or scheme"), "{e}");
+        assert!(TileIndex::merge(Vec::new()).is_err());
+        let bad = TilePart { index: 3, count: 3 };
+        assert!(cut_tiles_part(&map, &scheme, &params, nowhere, bad).is_err());
     }
 
     #[test]

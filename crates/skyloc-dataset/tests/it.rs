@@ -152,12 +152,21 @@ fn simulated_flight_builds_a_gta_dataset_deterministically() {
     );
     assert_same(&snapshot(&out1), &snapshot(&out2), "resume");
 
-    // Two shards and a merge give the same dataset.
+    // Three shards, in any order, and a merge give the same dataset; each
+    // shard cuts a disjoint third of the tiles.
     let out3 = tmp.path().join("ds3");
-    for i in 0..2 {
-        build::work(&input, &out3, &params, Shard { index: i, count: 2 }, &quiet).unwrap();
+    let mut tiles_cut = 0;
+    for i in [2, 0, 1] {
+        let r = build::work(&input, &out3, &params, Shard { index: i, count: 3 }, &quiet).unwrap();
+        let n: usize = r.counts.tiles_per_zoom.values().sum();
+        assert!(n > 0, "shard {i} cut no tile");
+        tiles_cut += n;
     }
-    build::finish(&input, &out3, &quiet).unwrap();
+    let merged = build::finish(&input, &out3, &quiet).unwrap();
+    assert_eq!(
+        tiles_cut,
+        merged.counts.tiles_per_zoom.values().sum::<usize>()
+    );
     assert_same(&snapshot(&out1), &snapshot(&out3), "shards");
 
     // A missing shard is an error naming the frame.
@@ -166,7 +175,7 @@ fn simulated_flight_builds_a_gta_dataset_deterministically() {
     let e = build::finish(&input, &out4, &quiet)
         .unwrap_err()
         .to_string();
-    assert!(e.contains("shard"), "{e}");
+    assert!(e.contains("shard 1/2"), "{e}");
 }
 
 #[test]
@@ -244,4 +253,218 @@ fn brighton_survey_end_to_end() {
     eprintln!("brighton: {c:?}");
     assert!(c.frames_paired >= 15, "{c:?}");
     assert!(c.clouds >= 15, "{c:?}");
+}
+
+/// Area of a convex polygon clipped by another (Sutherland-Hodgman, both
+/// counter-clockwise); an implementation independent of skyloc-core's.
+fn clipped_area(subject: &[[f64; 2]], clip: &[[f64; 2]]) -> f64 {
+    let side = |a: [f64; 2], b: [f64; 2], p: [f64; 2]| {
+        (b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0])
+    };
+    let mut out: Vec<[f64; 2]> = subject.to_vec();
+    for i in 0..clip.len() {
+        let (a, b) = (clip[i], clip[(i + 1) % clip.len()]);
+        let input = std::mem::take(&mut out);
+        for j in 0..input.len() {
+            let (p, q) = (input[j], input[(j + 1) % input.len()]);
+            let (sp, sq) = (side(a, b, p), side(a, b, q));
+            if sp >= 0.0 {
+                out.push(p);
+            }
+            if (sp >= 0.0) != (sq >= 0.0) {
+                let t = sp / (sp - sq);
+                out.push([p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1])]);
+            }
+        }
+        if out.is_empty() {
+            return 0.0;
+        }
+    }
+    shoelace(&out)
+}
+
+fn shoelace(p: &[[f64; 2]]) -> f64 {
+    (0..p.len())
+        .map(|i| {
+            let (a, b) = (p[i], p[(i + 1) % p.len()]);
+            a[0] * b[1] - a[1] * b[0]
+        })
+        .sum::<f64>()
+        / 2.0
+}
+
+/// Counter-clockwise order of a quadrilateral's corners (by angle about the
+/// mean).
+fn ccw(mut p: Vec<[f64; 2]>) -> Vec<[f64; 2]> {
+    let n = p.len() as f64;
+    let c = p
+        .iter()
+        .fold([0.0, 0.0], |s, v| [s[0] + v[0] / n, s[1] + v[1] / n]);
+    p.sort_by(|a, b| {
+        let ta = (a[1] - c[1]).atan2(a[0] - c[0]);
+        let tb = (b[1] - c[1]).atan2(b[0] - c[0]);
+        ta.total_cmp(&tb)
+    });
+    p
+}
+
+#[test]
+fn uav_visloc_area_builds_a_lat_lon_dataset() {
+    use skyloc_core::crs::Crs;
+    use skyloc_core::raster::Raster;
+    use skyloc_core::raster::geotiff::{WriteOptions, write_u8};
+    use skyloc_dataset::inputs::visloc::{
+        RANGE_CSV, VisLocFlight, VisLocParams, geotransform_from_corners,
+    };
+    // A UAV-VisLoc-like area "03": a lon/lat satellite map (its
+    // georeference only in the range CSV, as some published maps), a
+    // flight CSV and drone images.
+    let tmp = tempfile::tempdir().unwrap();
+    let area = tmp.path().join("03");
+    std::fs::create_dir_all(area.join("drone")).unwrap();
+    let (w, h) = (1200usize, 900usize);
+    let corners = [32.3150, 119.8800, 32.3000, 119.9000]; // LT lat, lon, RB lat, lon
+    let mut rgb = vec![0u8; w * h * 3];
+    let mut s = 12345u64;
+    for v in &mut rgb {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        *v = (s >> 56) as u8;
+    }
+    write_u8(
+        &area.join("satellite03.tif"),
+        &Raster::new(w, h, 3, rgb).unwrap(),
+        &WriteOptions::default(),
+    )
+    .unwrap();
+    std::fs::write(
+        tmp.path().join(RANGE_CSV),
+        format!(
+            "mapname,LT_lat_map,LT_lon_map,RB_lat_map,RB_lon_map,region\n\
+             satellite03.tif,{},{},{},{},Taizhou\n",
+            corners[0], corners[1], corners[2], corners[3]
+        ),
+    )
+    .unwrap();
+    let mut csv = String::from("num,filename,date,lat,lon,height,Omega,Kappa,Phi1,Phi2\n");
+    let mut truth = BTreeMap::new();
+    for i in 0..20 {
+        let (col, row) = (i % 5, i / 5);
+        let lat = 32.3120 - 0.0025 * f64::from(row);
+        let lon = 119.8840 + 0.0030 * f64::from(col);
+        let height = 450.0 + 8.0 * f64::from(i);
+        let heading = -170.0 + 17.0 * f64::from(i);
+        let name = format!("03_{:04}.JPG", i + 1);
+        image::RgbImage::from_pixel(40, 30, image::Rgb([40, 50, 60]))
+            .save_with_format(area.join("drone").join(&name), image::ImageFormat::Jpeg)
+            .unwrap();
+        csv.push_str(&format!(
+            "{},{name},2022-04-25 11:43:{:02},{lat},{lon},{height},0,0,{heading},{heading}\n",
+            i + 1,
+            i
+        ));
+        truth.insert(format!("03_{:04}.jpg", i + 1), (lat, lon, height, heading));
+    }
+    std::fs::write(area.join("03.csv"), csv).unwrap();
+
+    let v = VisLocFlight::read(&area, &VisLocParams::default()).unwrap();
+    assert_eq!(v.flight.frames.len(), 20);
+    let input = BuildInput {
+        flight: v.flight.clone(),
+        root: area.clone(),
+    };
+    let mut params = BuildParams::default();
+    params.tiles.scheme = skyloc_dataset::tiles::TileScheme::VisLoc { area: "03".into() };
+    params.cloud = None;
+    params.depth = None;
+    let out = tmp.path().join("ds");
+    let report = build::build(&input, &out, &params, &quiet).unwrap();
+    let c = &report.counts;
+    assert!(c.frames_paired >= 15 && c.queries >= 3, "{c:?}");
+
+    // The tiles stay in EPSG:4326 with the georeference of the range CSV.
+    let index = skyloc_dataset::tiles::TileIndex::read_json(&out.join("tiles.json")).unwrap();
+    assert_eq!(index.crs, Some(Crs::from_epsg(4326)));
+    assert_eq!(index.geo, geotransform_from_corners(corners, w, h));
+    assert!(out.join("satellite/03_3_000_000.png").is_file());
+
+    // Pair files in the UAV-VisLoc form, [lat, lon].
+    let mut seen = 0;
+    let mut checked = 0;
+    let mut worst = 0.0f64;
+    for file in [
+        "same-area-drone2sate-train.json",
+        "same-area-drone2sate-test.json",
+    ] {
+        let text = std::fs::read_to_string(out.join(file)).unwrap();
+        assert!(text.contains("drone_loc_lat_lon") && !text.contains("drone_loc_x_y"));
+        let records = gta::read_visloc_pairs(&out.join(file)).unwrap();
+        for r in &records {
+            seen += 1;
+            let (lat, lon, height, heading) = truth[&r.drone_img_name];
+            // A nadir camera: the footprint's centre is under the camera.
+            assert!(
+                (r.drone_loc_lat_lon[0] - lat).abs() < 1e-7
+                    && (r.drone_loc_lat_lon[1] - lon).abs() < 1e-7,
+                "{} at {:?}, CSV {lat}, {lon}",
+                r.drone_img_name,
+                r.drone_loc_lat_lon
+            );
+            assert_eq!(r.extra["drone_metadata"]["height"], height);
+            // Every IoU against the reference's footprint (spherical metre
+            // offsets, spec-dataset section 2) and tile square, clipped by an
+            // independent routine, in lon/lat (affine to map pixels).
+            let fp = ccw(
+                skyloc_dataset::footprint::visloc_footprint(lat, lon, height, heading).to_vec(),
+            );
+            for ((name, weight), ll) in r
+                .pair_pos_semipos_sate_img_list
+                .iter()
+                .zip(&r.pair_pos_semipos_sate_weight_list)
+                .zip(&r.pair_pos_semipos_sate_loc_lat_lon_list)
+            {
+                let t = index.tiles.iter().find(|t| &t.name == name).unwrap();
+                assert_eq!(*ll, {
+                    let [lo, la] = t.center_lon_lat.unwrap();
+                    [la, lo]
+                });
+                let square = ccw(t.corners.to_vec());
+                let inter = clipped_area(&fp, &square);
+                let iou = inter / (shoelace(&fp) + shoelace(&square) - inter);
+                worst = worst.max((iou - weight).abs());
+                assert!(
+                    (iou - weight).abs() < 0.003,
+                    "{} with {name}: IoU {weight} vs reference {iou}",
+                    r.drone_img_name
+                );
+                checked += 1;
+            }
+        }
+    }
+    assert_eq!(seen, c.frames_paired);
+    assert!(checked >= seen, "{checked} pairs checked");
+    eprintln!(
+        "UAV-VisLoc build: {} frames paired, {} queries, {checked} pairs, max |IoU - reference| {worst:.5}",
+        c.frames_paired, c.queries
+    );
+
+    // A map whose CRS neither matches the flight's nor converts to lon/lat
+    // is an error naming the flight file.
+    let mut bad = v.flight.clone();
+    if let Some(g) = bad.map.ortho_georef.as_mut() {
+        g.crs = Crs::from_epsg(2056);
+    }
+    let e = build::build(
+        &BuildInput {
+            flight: bad,
+            root: area.clone(),
+        },
+        &tmp.path().join("bad"),
+        &params,
+        &quiet,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("lon/lat") && e.contains("flight.json"), "{e}");
 }

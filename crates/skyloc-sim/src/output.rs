@@ -403,6 +403,7 @@ pub fn write_flight(
             dsm: files.dsm,
             labels: files.labels,
             cloud: None,
+            ortho_georef: None,
             label_names: if info.has_labels {
                 LandCover::ALL.iter().map(|c| c.name().to_owned()).collect()
             } else {

@@ -371,8 +371,97 @@ fn state_path(out: &Path, name: &str) -> PathBuf {
         .join(format!("{name}.json"))
 }
 
-fn tile_index_path(out: &Path) -> PathBuf {
-    out.join(STATE_DIR).join(TILES_SUBDIR).join("index.json")
+/// The tile index that shard `index` of `count` cut.
+fn tile_part_path(out: &Path, index: usize, count: usize) -> PathBuf {
+    out.join(STATE_DIR)
+        .join(TILES_SUBDIR)
+        .join(format!("{index}-of-{count}.json"))
+}
+
+/// The shard layouts (`n` of `i-of-n.json`) whose tile parts are in the
+/// state folder, and the part files, sorted.
+fn tile_parts(out: &Path) -> Result<BTreeMap<usize, Vec<(usize, PathBuf)>>> {
+    let dir = out.join(STATE_DIR).join(TILES_SUBDIR);
+    let mut layouts: BTreeMap<usize, Vec<(usize, PathBuf)>> = BTreeMap::new();
+    let entries = match std::fs::read_dir(&dir) {
+        Ok(e) => e,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(layouts),
+        Err(e) => return Err(skyloc_core::Error::io(&dir, e).into()),
+    };
+    for entry in entries {
+        let path = entry.map_err(|e| skyloc_core::Error::io(&dir, e))?.path();
+        let Some(stem) = path
+            .file_name()
+            .and_then(|n| n.to_str())
+            .and_then(|n| n.strip_suffix(".json"))
+        else {
+            continue;
+        };
+        let Some((i, n)) = stem.split_once("-of-") else {
+            continue;
+        };
+        if let (Ok(i), Ok(n)) = (i.parse::<usize>(), n.parse::<usize>()) {
+            layouts.entry(n).or_default().push((i, path));
+        }
+    }
+    for parts in layouts.values_mut() {
+        parts.sort();
+    }
+    Ok(layouts)
+}
+
+/// Removes tile parts of an earlier build of this folder with another
+/// number of shards (their tiles are cut again by this layout).
+fn remove_stale_tile_parts(out: &Path, count: usize) -> Result<()> {
+    for (n, parts) in tile_parts(out)? {
+        if n != count {
+            for (_, path) in parts {
+                match std::fs::remove_file(&path) {
+                    Ok(()) => {}
+                    Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                    Err(e) => return Err(skyloc_core::Error::io(&path, e).into()),
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The tile index of the whole build: the parts every shard left, merged.
+fn merged_tile_index(out: &Path) -> Result<crate::tiles::TileIndex> {
+    let dir = out.join(STATE_DIR).join(TILES_SUBDIR);
+    let layouts = tile_parts(out)?;
+    let (count, parts) = match layouts.len() {
+        0 => {
+            return Err(Error::input(
+                &dir,
+                "no tile index: no shard of the build has cut its tiles",
+            ));
+        }
+        1 => layouts.into_iter().next().unwrap_or_default(),
+        _ => {
+            return Err(Error::input(
+                &dir,
+                format!(
+                    "tile parts of builds with {:?} shards are mixed; rebuild with one shard count",
+                    layouts.keys().collect::<Vec<_>>()
+                ),
+            ));
+        }
+    };
+    let have: std::collections::BTreeSet<usize> = parts.iter().map(|(i, _)| *i).collect();
+    if let Some(missing) = (0..count).find(|i| !have.contains(i)) {
+        return Err(Error::input(
+            &dir,
+            format!("no tiles of shard {missing}/{count}: that shard has not run"),
+        ));
+    }
+    let indices = parts
+        .iter()
+        .filter(|(i, _)| *i < count)
+        .map(|(_, p)| crate::tiles::TileIndex::read_json(p))
+        .collect::<Result<Vec<_>>>()?;
+    crate::tiles::TileIndex::merge(indices)
 }
 
 fn mkdirs(out: &Path, rels: &[&str]) -> Result<()> {
@@ -409,6 +498,18 @@ fn crs_differ(a: Option<&skyloc_core::crs::Crs>, b: Option<&skyloc_core::crs::Cr
     }
 }
 
+/// The conversion of world (flight CRS) positions into the map's CRS,
+/// when the two differ and both convert to lon/lat.
+fn world_to_map(
+    flight: Option<&skyloc_core::crs::Crs>,
+    map: Option<&skyloc_core::crs::Crs>,
+) -> Option<crate::tiles::CrsTransform> {
+    match (flight, map) {
+        (Some(f), Some(m)) if crs_differ(Some(f), Some(m)) => crate::tiles::CrsTransform::new(f, m),
+        _ => None,
+    }
+}
+
 /// Opens the ortho mosaic of the flight.
 fn open_map(input: &BuildInput) -> Result<(crate::tiles::MapSource, Vec<PathBuf>)> {
     let manifest = input.root.join(skyloc_core::flight::FLIGHT_FILE);
@@ -425,16 +526,22 @@ fn open_map(input: &BuildInput) -> Result<(crate::tiles::MapSource, Vec<PathBuf>
         .iter()
         .map(|r| input.path(r))
         .collect();
-    let rasters = paths
+    let mut rasters = paths
         .iter()
         .map(skyloc_core::raster::read_u8)
         .collect::<std::result::Result<Vec<_>, _>>()?;
+    if let (Some(g), [r]) = (&input.flight.map.ortho_georef, rasters.as_mut_slice()) {
+        r.geo = Some(g.geotransform);
+        r.crs = Some(g.crs.clone());
+    }
     let map = crate::tiles::MapSource::from_rasters(rasters)?;
-    if crs_differ(map.crs(), input.flight.crs.as_ref()) {
+    if crs_differ(map.crs(), input.flight.crs.as_ref())
+        && world_to_map(input.flight.crs.as_ref(), map.crs()).is_none()
+    {
         return Err(Error::input(
             manifest,
             format!(
-                "the ortho's CRS {:?} differs from the flight's {:?}",
+                "the ortho's CRS {:?} differs from the flight's {:?}, and one of them does not convert to lon/lat (WGS 84 UTM or EPSG:4326)",
                 map.crs(),
                 input.flight.crs
             ),
@@ -443,7 +550,7 @@ fn open_map(input: &BuildInput) -> Result<(crate::tiles::MapSource, Vec<PathBuf>
     Ok((map, paths))
 }
 
-/// The work phase for one shard: tiles (shard 0) and this shard's frames.
+/// The work phase for one shard: this shard's tiles and frames.
 pub fn work(
     input: &BuildInput,
     out: &Path,
@@ -516,21 +623,32 @@ pub fn work(
             "no frame has a usable pose, camera and height above ground",
         ));
     }
-    // Tiles: one shard cuts them all (tiles are few next to frames).
-    if shard.index == 0 {
+    // Tiles: every shard cuts its part (tile j of the scheme's order goes
+    // to shard j % n) and leaves that part's index for the merge.
+    {
         progress(Progress {
             stage: "tiles",
             done: 0,
             total: 1,
         });
         let scheme = resolve_scheme(&map, &params.tiles.scheme, sides);
-        let index =
-            crate::tiles::cut_tiles(&map, &scheme, &params.tiles.params, &out.join(SATELLITE))?;
+        let part = crate::tiles::TilePart {
+            index: shard.index,
+            count: shard.count,
+        };
+        let index = crate::tiles::cut_tiles_part(
+            &map,
+            &scheme,
+            &params.tiles.params,
+            &out.join(SATELLITE),
+            part,
+        )?;
         for t in &index.tiles {
             *counts.tiles_per_zoom.entry(t.zoom).or_insert(0) += 1;
         }
         counts.tiles_skipped = index.filtered.len();
-        index.write_json(&tile_index_path(out))?;
+        remove_stale_tile_parts(out, shard.count)?;
+        index.write_json(&tile_part_path(out, shard.index, shard.count))?;
         progress(Progress {
             stage: "tiles",
             done: 1,
@@ -873,14 +991,7 @@ pub fn finish(
     }
     let params: BuildParams = read_json(&params_file)?;
     let params = &params;
-    let index_path = tile_index_path(out);
-    if !index_path.is_file() {
-        return Err(Error::input(
-            out,
-            "no tile index: shard 0 of the build has not run (it cuts the tiles)",
-        ));
-    }
-    let index = crate::tiles::TileIndex::read_json(&index_path)?;
+    let index = merged_tile_index(out)?;
     let mut counts = Counts {
         frames_in: flight.frames.len(),
         ..Counts::default()
@@ -893,6 +1004,38 @@ pub fn finish(
         return Err(Error::input(
             out,
             "no satellite tile was written (the map is empty or every tile was filtered)",
+        ));
+    }
+    // Footprints are in the flight's CRS, tiles in the map's: where the two
+    // differ (a UAV-VisLoc lon/lat map under a UTM flight), footprints are
+    // converted into the map's CRS, where the tiles' squares are (IoU in
+    // map coordinates = IoU in map pixels, as the reference computes it).
+    let to_map = world_to_map(flight.crs.as_ref(), index.crs.as_ref());
+    if to_map.is_none() && crs_differ(flight.crs.as_ref(), index.crs.as_ref()) {
+        return Err(Error::input(
+            index_path_of(out),
+            format!(
+                "the tiles' CRS {:?} differs from the flight's {:?} and does not convert",
+                index.crs, flight.crs
+            ),
+        ));
+    }
+    let in_map = |p: [f64; 2]| to_map.map_or(p, |t| t.apply(p));
+    let visloc_json = matches!(index.scheme, crate::tiles::TileScheme::VisLoc { .. });
+    let map_origin = index.geo.pixel_to_map(0.0, 0.0);
+    if visloc_json
+        && index
+            .crs
+            .as_ref()
+            .and_then(|c| crate::tiles::lon_lat_of(c, map_origin))
+            .is_none()
+    {
+        return Err(Error::input(
+            out,
+            format!(
+                "UAV-VisLoc pair files hold lat/lon, but the map's CRS {:?} does not convert to lon/lat",
+                index.crs
+            ),
         ));
     }
     let mut warnings = Vec::new();
@@ -923,10 +1066,12 @@ pub fn finish(
                     path: frame.image.clone(),
                     blake3: r.image_blake3.clone(),
                 });
-                let poly = skyloc_core::polygon::Polygon::new(r.footprint.clone());
+                let poly = skyloc_core::polygon::Polygon::new(
+                    r.footprint.iter().map(|&v| in_map(v)).collect(),
+                );
                 let pairs = crate::pairing::pair_frame(
                     &poly,
-                    [r.camera[0], r.camera[1]],
+                    in_map([r.camera[0], r.camera[1]]),
                     &index,
                     &params.pairing,
                 )?;
@@ -987,6 +1132,11 @@ pub fn finish(
             ),
         ));
     }
+    let tile_centres: std::collections::HashMap<&str, [f64; 2]> = index
+        .tiles
+        .iter()
+        .filter_map(|t| Some((t.name.as_str(), t.center_lon_lat?)))
+        .collect();
     let mut outputs = Vec::new();
     for rule in params.split.rules(&index)? {
         let split = crate::splits::split_records(&records, &rule)?;
@@ -1005,7 +1155,15 @@ pub fn finish(
                 .iter()
                 .filter_map(|&j| records.get(j).cloned())
                 .collect();
-            crate::gta::write_pairs(&out.join(&file), &chosen)?;
+            if visloc_json {
+                let lat_lon = chosen
+                    .iter()
+                    .map(|r| visloc_record(r, &index, &tile_centres))
+                    .collect::<Result<Vec<_>>>()?;
+                crate::gta::write_visloc_pairs(&out.join(&file), &lat_lon)?;
+            } else {
+                crate::gta::write_pairs(&out.join(&file), &chosen)?;
+            }
             counts.splits.insert(file.clone(), chosen.len());
             outputs.push(file);
         }
@@ -1047,6 +1205,79 @@ pub fn finish(
         counts,
         warnings,
         frames_reused: 0,
+    })
+}
+
+/// Where a build's merged tile index would be reported from.
+fn index_path_of(out: &Path) -> PathBuf {
+    out.join(STATE_DIR).join(TILES_SUBDIR)
+}
+
+/// `[lat, lon]` of loc-frame position `loc` (the reference's order).
+fn lat_lon_of_loc(index: &crate::tiles::TileIndex, loc: [f64; 2]) -> Option<[f64; 2]> {
+    let map = index.loc.map_from_loc(loc);
+    let [lon, lat] = crate::tiles::lon_lat_of(index.crs.as_ref()?, map)?;
+    Some([lat, lon])
+}
+
+/// The UAV-VisLoc form of a pair record: `[lat, lon]` locations (the drone
+/// location is the footprint's vertex mean, as in the GTA files; tiles
+/// their centres), the metadata and multimodal fields kept as extra
+/// fields.
+fn visloc_record(
+    r: &crate::gta::PairRecord,
+    index: &crate::tiles::TileIndex,
+    tile_centres: &std::collections::HashMap<&str, [f64; 2]>,
+) -> Result<crate::gta::VislocPairRecord> {
+    let no_lon_lat = || {
+        Error::params(format!(
+            "frame {:?}: its location does not convert to lat/lon",
+            r.drone_img_name
+        ))
+    };
+    let tile_lat_lon = |names: &[String]| -> Result<Vec<[f64; 2]>> {
+        names
+            .iter()
+            .map(|n| {
+                tile_centres
+                    .get(n.as_str())
+                    .map(|&[lon, lat]| [lat, lon])
+                    .ok_or_else(|| Error::params(format!("tile {n:?} has no lon/lat centre")))
+            })
+            .collect()
+    };
+    let mut extra = BTreeMap::new();
+    let mut put = |key: &str, value: serde_json::Result<serde_json::Value>| -> Result<()> {
+        let v = value.map_err(|e| Error::params(format!("cannot serialise {key}: {e}")))?;
+        if !v.is_null() {
+            extra.insert(key.to_owned(), v);
+        }
+        Ok(())
+    };
+    put("drone_metadata", serde_json::to_value(r.drone_metadata))?;
+    put("drone_lidar_dir", serde_json::to_value(&r.drone_lidar_dir))?;
+    put(
+        "drone_lidar_name",
+        serde_json::to_value(&r.drone_lidar_name),
+    )?;
+    put("drone_depth_dir", serde_json::to_value(&r.drone_depth_dir))?;
+    put(
+        "drone_depth_name",
+        serde_json::to_value(&r.drone_depth_name),
+    )?;
+    put("drone_img_desc", serde_json::to_value(&r.drone_img_desc))?;
+    Ok(crate::gta::VislocPairRecord {
+        drone_img_dir: r.drone_img_dir.clone(),
+        drone_img_name: r.drone_img_name.clone(),
+        drone_loc_lat_lon: lat_lon_of_loc(index, r.drone_loc_x_y).ok_or_else(no_lon_lat)?,
+        sate_img_dir: r.sate_img_dir.clone(),
+        pair_pos_sate_img_list: r.pair_pos_sate_img_list.clone(),
+        pair_pos_sate_weight_list: r.pair_pos_sate_weight_list.clone(),
+        pair_pos_sate_loc_lat_lon_list: tile_lat_lon(&r.pair_pos_sate_img_list)?,
+        pair_pos_semipos_sate_img_list: r.pair_pos_semipos_sate_img_list.clone(),
+        pair_pos_semipos_sate_weight_list: r.pair_pos_semipos_sate_weight_list.clone(),
+        pair_pos_semipos_sate_loc_lat_lon_list: tile_lat_lon(&r.pair_pos_semipos_sate_img_list)?,
+        extra,
     })
 }
 

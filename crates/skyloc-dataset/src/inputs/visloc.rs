@@ -41,10 +41,12 @@
 //! ## Map
 //!
 //! The satellite image is in **EPSG:4326** (lon/lat degrees), not in the
-//! flight's UTM frame: [`Flight::map`]`.ortho` names it (absolute path) but
-//! its georeference is the [`VisLocMap`] returned by [`VisLocFlight::read`]
-//! (also recorded in [`Flight::generator`] as `map_crs`,
-//! `map_geotransform`). The geotransform comes from the GeoTIFF tags when
+//! flight's UTM frame: [`Flight::map`]`.ortho` names it (absolute path) and
+//! `map.ortho_georef` carries its georeference (EPSG:4326 and the
+//! geotransform; also the [`VisLocMap`] returned by [`VisLocFlight::read`],
+//! and recorded in [`Flight::generator`] as `map_crs`,
+//! `map_geotransform`). The dataset builder keeps the tiles in EPSG:4326 and
+//! converts each UTM footprint into it before pairing. The geotransform comes from the GeoTIFF tags when
 //! the file has them, else from the range CSV corners:
 //! `x0 = LT_lon, dx = (RB_lon − LT_lon)/W, y0 = LT_lat, dy = −(LT_lat −
 //! RB_lat)/H` (the corners are the outer corners of the corner pixels, as
@@ -665,6 +667,10 @@ impl VisLocFlight {
             Some(Crs::from_epsg(zone.to_epsg())),
         );
         flight.map.ortho = vec![sat.to_string_lossy().into_owned()];
+        flight.map.ortho_georef = Some(skyloc_core::flight::MapGeoref {
+            crs: Crs::from_epsg(VISLOC_MAP_EPSG),
+            geotransform: geo,
+        });
         let t0 = records
             .iter()
             .filter_map(|r| r.date.as_deref().and_then(parse_date))
