@@ -449,6 +449,16 @@ fn uav_visloc_area_builds_a_lat_lon_dataset() {
         c.frames_paired, c.queries
     );
 
+    // Automatic GTA zoom levels measure the lon/lat map in metres: a
+    // 1880 m wide map and footprint sides of 331-442 m keep the levels
+    // whose tiles are 165-885 m (z = 2: 470 m, z = 3: 235 m).
+    let mut gta = params.clone();
+    gta.tiles.scheme = skyloc_dataset::tiles::TileScheme::Gta { zooms: Vec::new() };
+    let r = build::build(&input, &tmp.path().join("gta"), &gta, &quiet).unwrap();
+    let zooms: Vec<u32> = r.counts.tiles_per_zoom.keys().copied().collect();
+    assert_eq!(zooms, vec![2, 3]);
+    assert!(r.counts.queries >= 3, "{:?}", r.counts);
+
     // A map whose CRS neither matches the flight's nor converts to lon/lat
     // is an error naming the flight file.
     let mut bad = v.flight.clone();

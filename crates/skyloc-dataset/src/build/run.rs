@@ -105,16 +105,33 @@ fn nominal_side(k: &skyloc_core::camera::Intrinsics, hag: f64) -> f64 {
 /// tile side lies in `[s_min / 2, 2 s_max]`, with `s_min`, `s_max` the
 /// smallest and largest nominal footprint side of the frames; at least the
 /// level nearest to that range.
+///
+/// `to_world` converts map coordinates into the flight's frame when the
+/// two CRSs differ (a lon/lat map), so that the map's side is in metres as
+/// the footprints are.
 fn resolve_scheme(
     map: &crate::tiles::MapSource,
     scheme: &crate::tiles::TileScheme,
     sides: (f64, f64),
+    to_world: Option<crate::tiles::CrsTransform>,
 ) -> crate::tiles::TileScheme {
     use crate::tiles::TileScheme;
     match scheme {
         TileScheme::Gta { zooms } if zooms.is_empty() => {
-            let px = map.geo().map_or(1.0, |g| g.pixel_size()[0]);
-            let side_m = map.width().max(map.height()) as f64 * px;
+            let side_m = match (map.geo(), to_world) {
+                (Some(g), Some(t)) => {
+                    // The square-padded map's side: its longer edge.
+                    let (w, h) = (map.width() as f64, map.height() as f64);
+                    let at = |c: f64, r: f64| t.apply(g.pixel_to_map(c, r));
+                    let (tl, tr, bl) = (at(0.0, 0.0), at(w, 0.0), at(0.0, h));
+                    let len = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
+                    len(tl, tr).max(len(tl, bl))
+                }
+                (g, _) => {
+                    let px = g.map_or(1.0, |g| g.pixel_size()[0]);
+                    map.width().max(map.height()) as f64 * px
+                }
+            };
             let (lo, hi) = (sides.0 / AUTO_TILE_FACTOR, sides.1 * AUTO_TILE_FACTOR);
             let tile = |z: u32| side_m / f64::from(1u32 << z);
             let mut zooms: Vec<u32> = (0..=AUTO_MAX_ZOOM)
@@ -498,14 +515,15 @@ fn crs_differ(a: Option<&skyloc_core::crs::Crs>, b: Option<&skyloc_core::crs::Cr
     }
 }
 
-/// The conversion of world (flight CRS) positions into the map's CRS,
-/// when the two differ and both convert to lon/lat.
-fn world_to_map(
-    flight: Option<&skyloc_core::crs::Crs>,
-    map: Option<&skyloc_core::crs::Crs>,
+/// The conversion of positions from CRS `from` into CRS `to` (e.g. world
+/// positions into a lon/lat map's), when the two differ and both convert
+/// to lon/lat.
+fn crs_transform(
+    from: Option<&skyloc_core::crs::Crs>,
+    to: Option<&skyloc_core::crs::Crs>,
 ) -> Option<crate::tiles::CrsTransform> {
-    match (flight, map) {
-        (Some(f), Some(m)) if crs_differ(Some(f), Some(m)) => crate::tiles::CrsTransform::new(f, m),
+    match (from, to) {
+        (Some(f), Some(t)) if crs_differ(Some(f), Some(t)) => crate::tiles::CrsTransform::new(f, t),
         _ => None,
     }
 }
@@ -536,7 +554,7 @@ fn open_map(input: &BuildInput) -> Result<(crate::tiles::MapSource, Vec<PathBuf>
     }
     let map = crate::tiles::MapSource::from_rasters(rasters)?;
     if crs_differ(map.crs(), input.flight.crs.as_ref())
-        && world_to_map(input.flight.crs.as_ref(), map.crs()).is_none()
+        && crs_transform(input.flight.crs.as_ref(), map.crs()).is_none()
     {
         return Err(Error::input(
             manifest,
@@ -631,7 +649,8 @@ pub fn work(
             done: 0,
             total: 1,
         });
-        let scheme = resolve_scheme(&map, &params.tiles.scheme, sides);
+        let to_world = crs_transform(map.crs(), input.flight.crs.as_ref());
+        let scheme = resolve_scheme(&map, &params.tiles.scheme, sides, to_world);
         let part = crate::tiles::TilePart {
             index: shard.index,
             count: shard.count,
@@ -1010,7 +1029,7 @@ pub fn finish(
     // differ (a UAV-VisLoc lon/lat map under a UTM flight), footprints are
     // converted into the map's CRS, where the tiles' squares are (IoU in
     // map coordinates = IoU in map pixels, as the reference computes it).
-    let to_map = world_to_map(flight.crs.as_ref(), index.crs.as_ref());
+    let to_map = crs_transform(flight.crs.as_ref(), index.crs.as_ref());
     if to_map.is_none() && crs_differ(flight.crs.as_ref(), index.crs.as_ref()) {
         return Err(Error::input(
             index_path_of(out),
