@@ -51,6 +51,10 @@ pub const DEFAULT_HALF_KERNEL: usize = 5;
 const DEPTH_PNG_SPAN: f64 = 65534.0;
 /// Scale used when every valid value is equal (metres per unit).
 const FLAT_SCALE_M: f64 = 1e-3;
+/// Output rows per parallel band of the box splat (fixed, so that results
+/// never depend on the thread count; each band also streams the kernel's
+/// half-width of rows on either side).
+const BAND_ROWS: usize = 96;
 
 /// The neighbourhood average of [`splat`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -238,13 +242,36 @@ impl Rec {
     };
 }
 
-/// In-grid points grouped by grid row, input order kept within a row.
+/// Points per binning task (fixed, so results never depend on threads).
+const BIN_CHUNK: usize = 1 << 16;
+
+/// In-grid points grouped by grid row, input order kept within a row: the
+/// points are cut into fixed chunks of [`BIN_CHUNK`], each chunk is binned
+/// by a counting sort (in parallel), and row `r` is the concatenation of
+/// the chunks' row `r`, in chunk order.
 struct RowBins {
+    chunks: Vec<ChunkBins>,
+    /// Heights are stored relative to this (the first in-grid point's).
+    zref: f64,
+}
+
+/// A binned point: its column, its offsets from the cell centre (pixels,
+/// within +-0.5) and its height relative to [`RowBins::zref`], in 16
+/// bytes (`f32` offsets keep 1e-7 px, the relative height the relief's
+/// 7 digits; half the memory traffic of `f64` coordinates).
+#[derive(Clone, Copy)]
+struct Binned {
+    col: u32,
+    fx: f32,
+    fy: f32,
+    dz: f32,
+}
+
+/// The points of one chunk, binned by row.
+struct ChunkBins {
     /// `starts[r]..starts[r + 1]` indexes row `r`'s points in `pts`.
     starts: Vec<usize>,
-    /// `(u, t, z)`: column and row coordinates in pixels, and height.
-    pts: Vec<[f64; 3]>,
-    width: usize,
+    pts: Vec<Binned>,
 }
 
 impl RowBins {
@@ -255,57 +282,93 @@ impl RowBins {
         h: usize,
     ) -> Self {
         let (wf, hf) = (w as f64, h as f64);
-        let locate = |p: &[f64; 3]| -> Option<(usize, [f64; 3])> {
+        // Grid coordinates (u, t) of a finite point inside the grid.
+        let in_grid = |p: &[f64; 3]| -> Option<(f64, f64)> {
             if !p.iter().all(|v| v.is_finite()) {
                 return None;
             }
             let u = (p[0] - x0) / pw;
             let t = (y_top - p[1]) / ph;
-            if !((0.0..=wf).contains(&u) && (0.0..=hf).contains(&t)) {
-                return None;
-            }
-            Some(((t as usize).min(h - 1), [u, t, p[2]]))
+            ((0.0..=wf).contains(&u) && (0.0..=hf).contains(&t)).then_some((u, t))
         };
-        // Two passes over the points (count, then place), each locating
-        // the point again: cheaper than keeping N located records.
-        let mut starts = vec![0usize; h + 1];
-        for p in points {
-            if let Some((r, _)) = locate(p) {
-                starts[r + 1] += 1;
-            }
-        }
-        for r in 0..h {
-            starts[r + 1] += starts[r];
-        }
-        let mut fill = starts.clone();
-        let mut pts = vec![[0.0; 3]; starts[h]];
-        for p in points {
-            if let Some((r, q)) = locate(p) {
-                pts[fill[r]] = q;
-                fill[r] += 1;
-            }
-        }
-        Self {
-            starts,
-            pts,
-            width: w,
-        }
+        let zref = points
+            .iter()
+            .find(|p| in_grid(p).is_some())
+            .map_or(0.0, |p| p[2]);
+        let locate = |p: &[f64; 3]| -> Option<(usize, Binned)> {
+            let (u, t) = in_grid(p)?;
+            let (c, r) = ((u as usize).min(w - 1), (t as usize).min(h - 1));
+            Some((
+                r,
+                Binned {
+                    col: c as u32,
+                    fx: (u - c as f64 - 0.5) as f32,
+                    fy: (t - r as f64 - 0.5) as f32,
+                    dz: (p[2] - zref) as f32,
+                },
+            ))
+        };
+        // Two passes over a chunk (count, then place), each locating the
+        // point again: cheaper than keeping N located records.
+        let chunks = points
+            .par_chunks(BIN_CHUNK)
+            .map(|chunk| {
+                let mut starts = vec![0usize; h + 1];
+                for p in chunk {
+                    if let Some((r, _)) = locate(p) {
+                        starts[r + 1] += 1;
+                    }
+                }
+                for r in 0..h {
+                    starts[r + 1] += starts[r];
+                }
+                let mut fill = starts.clone();
+                let empty = Binned {
+                    col: 0,
+                    fx: 0.0,
+                    fy: 0.0,
+                    dz: 0.0,
+                };
+                let mut pts = vec![empty; starts[h]];
+                for p in chunk {
+                    if let Some((r, q)) = locate(p) {
+                        pts[fill[r]] = q;
+                        fill[r] += 1;
+                    }
+                }
+                ChunkBins { starts, pts }
+            })
+            .collect();
+        Self { chunks, zref }
+    }
+
+    /// The smallest `sign * dz` of the binned points (`inf` when none).
+    fn min_value(&self, sign: f64) -> f64 {
+        self.chunks
+            .iter()
+            .flat_map(|c| &c.pts)
+            .map(|p| sign * f64::from(p.dz))
+            .fold(f64::INFINITY, f64::min)
     }
 
     /// The highest point of every cell of row `r` (first on ties), with
-    /// its offsets from the cell centre, into `best` (`width` long).
+    /// its offsets from the cell centre, into `best` (`z` relative to
+    /// [`zref`](Self::zref)).
     fn winners(&self, r: usize, best: &mut [Rec]) {
         best.fill(Rec::EMPTY);
-        let (a, b) = (self.starts[r], self.starts[r + 1]);
-        for &[u, t, z] in &self.pts[a..b] {
-            let c = (u as usize).min(self.width - 1);
-            let rec = &mut best[c];
-            if z > rec.z {
-                *rec = Rec {
-                    z,
-                    fx: u - c as f64 - 0.5,
-                    fy: t - r as f64 - 0.5,
-                };
+        for chunk in &self.chunks {
+            let (a, b) = (chunk.starts[r], chunk.starts[r + 1]);
+            for p in &chunk.pts[a..b] {
+                let z = f64::from(p.dz);
+                if let Some(rec) = best.get_mut(p.col as usize)
+                    && z > rec.z
+                {
+                    *rec = Rec {
+                        z,
+                        fx: f64::from(p.fx),
+                        fy: f64::from(p.fy),
+                    };
+                }
             }
         }
     }
@@ -316,11 +379,13 @@ impl RowBins {
 /// non-finite points are ignored. Deterministic and independent of the
 /// thread count.
 ///
-/// Cost: the points are binned by grid row (a counting sort), each row's
-/// cells keep their highest point and its offsets, then `O(W*H)` for
-/// [`SplatKernel::Box`] whatever its size (two-channel separable prefix
-/// sums streamed row by row, no `W x H` intermediate), `O(W*H*K^2)` for
-/// [`SplatKernel::InverseDistance`]. A pixel is valid when its window
+/// Cost: the points are binned by grid row (a counting sort per fixed
+/// chunk of points, in parallel), each row's cells keep their highest
+/// point and its offsets, then `O(W*H)` for [`SplatKernel::Box`] whatever
+/// its size (two-channel separable prefix sums streamed row by row in
+/// fixed bands of rows, in parallel, each band re-reading the kernel's
+/// half-width of rows on either side; no `W x H` intermediate),
+/// `O(W*H*K^2)` for [`SplatKernel::InverseDistance`]. A pixel is valid when its window
 /// holds an occupied cell, tested exactly as "weight sum > 0".
 pub fn splat(points: &[[f64; 3]], params: &SplatParams) -> Result<DepthMap> {
     let (w, h) = (params.width, params.height);
@@ -346,21 +411,16 @@ pub fn splat(points: &[[f64; 3]], params: &SplatParams) -> Result<DepthMap> {
     // pass works on one row at a time, in cache, and no W x H record grid
     // is needed.
     let bins = RowBins::new(points, (x0, y_top, pw, ph), w, h);
-    let mut best = vec![Rec::EMPTY; w];
-    // Values relative to the smallest occupied value keep the sums small.
-    // The winners of each row are found twice (here and when the box sum
-    // asks for the row): a second pass over the binned points is cheaper
-    // than keeping a W x H grid of them, and gives the same records.
-    let mut base = f64::INFINITY;
-    for r in 0..h {
-        bins.winners(r, &mut best);
-        for rec in best.iter().filter(|b| b.z > f64::NEG_INFINITY) {
-            base = base.min(sign * rec.z);
-        }
-    }
+    // Values relative to the smallest value of an in-grid point keep the
+    // sums small (every cell's value is at least that, and the result does
+    // not depend on it but for rounding). Cell records hold heights
+    // relative to `bins.zref`, so `base` is relative to `sign * zref` too,
+    // and `offset` turns relative output values back into absolute ones.
+    let base = bins.min_value(sign);
     if !base.is_finite() {
         return Err(Error::params("splat: no point falls inside the grid"));
     }
+    let offset = sign * bins.zref + base;
     let cell_of = |rec: &Rec| -> Option<Cell> {
         (rec.z > f64::NEG_INFINITY).then_some(Cell {
             v: sign * rec.z,
@@ -370,55 +430,86 @@ pub fn splat(points: &[[f64; 3]], params: &SplatParams) -> Result<DepthMap> {
     };
     let mut data = vec![0f32; w * h];
     let mut valid = vec![false; w * h];
-    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    let mut put = |k: usize, [n, d]: [f64; 2]| {
-        if d > 0.0 {
-            let v = (base + n / d) as f32;
-            data[k] = v;
-            valid[k] = true;
-            lo = lo.min(f64::from(v));
-            hi = hi.max(f64::from(v));
+    // Output pixels from their sums: value and validity, and the value
+    // range of the valid ones.
+    let put_rows = |data: &mut [f32], valid: &mut [bool], sums: &[[f64; 2]]| -> (f32, f32) {
+        let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+        for ((o, ok), &[n, d]) in data.iter_mut().zip(valid.iter_mut()).zip(sums) {
+            if d > 0.0 {
+                let v = (offset + n / d) as f32;
+                *o = v;
+                *ok = true;
+                lo = lo.min(v);
+                hi = hi.max(v);
+            }
         }
+        (lo, hi)
     };
-    match params.kernel {
+    let (lo, hi) = match params.kernel {
         SplatKernel::Box { half } => {
-            // Streamed: the weighted pairs of a row are made as the box
-            // sum asks for them, and its output rows are finished at once
-            // (the same bits as the whole-grid prefix sums).
-            boxsum::box_sum2_streamed(
-                w,
-                h,
-                half,
-                |r, row| {
-                    bins.winners(r, &mut best);
-                    for (o, rec) in row.iter_mut().zip(&best) {
-                        *o = match cell_of(rec) {
-                            Some(c) => {
-                                let s = 1.0 / (c.fx * c.fx + c.fy * c.fy + eps);
-                                [s * (c.v - base), s]
+            // Bands of BAND_ROWS output rows, in parallel: each streams the
+            // box sum over its rows and the `half` rows on either side
+            // (prefix sums local to the band; the bands are fixed, so the
+            // bits do not depend on the thread count). The weighted pairs
+            // of a row are made as the box sum asks for them, and the
+            // output rows are finished at once.
+            let band_px = BAND_ROWS * w;
+            data.par_chunks_mut(band_px)
+                .zip(valid.par_chunks_mut(band_px))
+                .enumerate()
+                .map(|(band, (data, valid))| {
+                    let b0 = band * BAND_ROWS;
+                    let b1 = (b0 + BAND_ROWS).min(h);
+                    let (s0, e0) = (b0.saturating_sub(half), (b1 + half).min(h));
+                    let mut best = vec![Rec::EMPTY; w];
+                    let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+                    boxsum::box_sum2_streamed(
+                        w,
+                        e0 - s0,
+                        half,
+                        |r, row| {
+                            bins.winners(s0 + r, &mut best);
+                            // Branch-free (cells are occupied at random):
+                            // empty cells have zero offsets, so the weight
+                            // is finite and then masked.
+                            for (o, rec) in row.iter_mut().zip(&best) {
+                                let occupied = rec.z > f64::NEG_INFINITY;
+                                let s = 1.0 / (rec.fx * rec.fx + rec.fy * rec.fy + eps);
+                                let dv = sign * rec.z - base;
+                                *o = if occupied { [s * dv, s] } else { [0.0; 2] };
                             }
-                            None => [0.0; 2],
-                        };
-                    }
-                },
-                |r, sums| {
-                    for (c, &v) in sums.iter().enumerate() {
-                        put(r * w + c, v);
-                    }
-                },
-            );
+                        },
+                        |r, sums| {
+                            let o = s0 + r;
+                            if (b0..b1).contains(&o) {
+                                let span = (o - b0) * w..(o - b0 + 1) * w;
+                                let (l, u) =
+                                    put_rows(&mut data[span.clone()], &mut valid[span], sums);
+                                lo = lo.min(l);
+                                hi = hi.max(u);
+                            }
+                        },
+                    );
+                    (lo, hi)
+                })
+                .collect::<Vec<_>>()
+                .into_iter()
+                .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), (l, u)| {
+                    (a.min(l), b.max(u))
+                })
         }
         SplatKernel::InverseDistance { half } => {
+            let mut best = vec![Rec::EMPTY; w];
             let mut cells: Vec<Option<Cell>> = Vec::with_capacity(w * h);
             for r in 0..h {
                 bins.winners(r, &mut best);
                 cells.extend(best.iter().map(cell_of));
             }
-            for (k, v) in idw(&cells, w, h, half, eps, base).into_iter().enumerate() {
-                put(k, v);
-            }
+            let sums = idw(&cells, w, h, half, eps, base);
+            put_rows(&mut data, &mut valid, &sums)
         }
-    }
+    };
+    let (lo, hi) = (f64::from(lo), f64::from(hi));
     let scale = if hi > lo {
         (hi - lo) / DEPTH_PNG_SPAN
     } else {
@@ -552,6 +643,46 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn bands_and_chunks_match_naive_and_any_thread_count() {
+        // 250 rows = 3 bands of BAND_ROWS (96, 96, 58), windows that cross
+        // the band edges (and one taller than a band), and more points
+        // than one binning chunk.
+        const { assert!(250 > 2 * BAND_ROWS) };
+        let pts = cloud(400, 9);
+        for half in [0, 2, 7, 100] {
+            let p = params(40, 250, SplatKernel::Box { half });
+            let m = splat(&pts, &p).unwrap();
+            let naive = naive_ours(&pts, 40, 250, half as i64, DEFAULT_WEIGHT_EPS);
+            for ((v, ok), e) in m.values.data.iter().zip(&m.valid).zip(&naive) {
+                match e {
+                    Some(e) => {
+                        assert!(*ok);
+                        assert!((f64::from(*v) - e).abs() < 1e-4, "{v} vs {e}");
+                    }
+                    None => assert!(!*ok),
+                }
+            }
+        }
+        let many = cloud(BIN_CHUNK * 2 + 1000, 10);
+        let p = params(64, 230, SplatKernel::Box { half: 5 });
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let m = pool.install(|| splat(&many, &p)).unwrap();
+            (m.values.data.clone(), m.valid.clone(), m.scale_m_per_unit)
+        };
+        let (a, b) = (run(1), run(2));
+        assert!(
+            a.0.iter()
+                .zip(&b.0)
+                .all(|(x, y)| x.to_bits() == y.to_bits())
+        );
+        assert_eq!((a.1, a.2), (b.1, b.2));
     }
 
     #[test]

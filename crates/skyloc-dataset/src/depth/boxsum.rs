@@ -88,23 +88,39 @@ pub(crate) fn box_sum2_streamed(
     let ring = 2 * h + 2;
     // col[(i % ring) * width + c] = C[i][c], C[0] = 0.
     let mut col = vec![[0.0f64; 2]; ring * width];
-    let mut prefix = vec![[0.0f64; 2]; width + 1];
+    // The row prefix sums P padded on both sides: ext[j] = P[clamp(j - h,
+    // 0, W)], so that the horizontal window sum of column c is
+    // ext[c + 2h + 1] - ext[c] = P[min(c + h + 1, W)] - P[max(c - h, 0)]
+    // (the same two numbers as an index clamp per column, but as two
+    // shifted slices, which vectorise).
+    let mut ext = vec![[0.0f64; 2]; width + 2 * h + 1];
     let mut row = vec![[0.0f64; 2]; width];
     let mut out = vec![[0.0f64; 2]; width];
     let mut next_out = 0;
     for r in 0..height {
         fill_row(r, &mut row);
         let mut acc = [0.0f64; 2];
-        for (p, v) in prefix[1..].iter_mut().zip(&row) {
+        for (p, v) in ext[h + 1..=h + width].iter_mut().zip(&row) {
             acc = [acc[0] + v[0], acc[1] + v[1]];
             *p = acc;
         }
+        ext[h + width + 1..].fill(acc);
         let (prev, cur) = ((r % ring) * width, ((r + 1) % ring) * width);
-        for c in 0..width {
-            let hi = prefix[(c + h + 1).min(width)];
-            let lo = prefix[c.saturating_sub(h)];
-            let p = col[prev + c];
-            col[cur + c] = [p[0] + (hi[0] - lo[0]), p[1] + (hi[1] - lo[1])];
+        // prev and cur are distinct rows of the ring (ring >= 2).
+        let (a, b) = col.split_at_mut(prev.max(cur));
+        let (prev_row, cur_row) = if prev < cur {
+            (&a[prev..prev + width], &mut b[..width])
+        } else {
+            let (lo, hi) = (&mut a[cur..cur + width], &b[..width]);
+            (hi, lo)
+        };
+        for (((o, p), hi), lo) in cur_row
+            .iter_mut()
+            .zip(prev_row)
+            .zip(&ext[2 * h + 1..])
+            .zip(&ext[..width])
+        {
+            *o = [p[0] + (hi[0] - lo[0]), p[1] + (hi[1] - lo[1])];
         }
         // Output row o needs C[min(o + h + 1, H)] (now available) and
         // C[o - h] (still in the ring).
@@ -118,8 +134,11 @@ pub(crate) fn box_sum2_streamed(
             let o = next_out;
             let top = ((o + h + 1).min(height) % ring) * width;
             let bot = (o.saturating_sub(h) % ring) * width;
-            for (c, v) in out.iter_mut().enumerate() {
-                let (b, t) = (col[top + c], col[bot + c]);
+            for ((v, b), t) in out
+                .iter_mut()
+                .zip(&col[top..top + width])
+                .zip(&col[bot..bot + width])
+            {
                 *v = [b[0] - t[0], b[1] - t[1]];
             }
             emit_row(o, &out);
