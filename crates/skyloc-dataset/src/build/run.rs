@@ -388,17 +388,20 @@ fn state_path(out: &Path, name: &str) -> PathBuf {
         .join(format!("{name}.json"))
 }
 
+/// The folder of the shards' tile parts.
+fn tiles_state_dir(out: &Path) -> PathBuf {
+    out.join(STATE_DIR).join(TILES_SUBDIR)
+}
+
 /// The tile index that shard `index` of `count` cut.
 fn tile_part_path(out: &Path, index: usize, count: usize) -> PathBuf {
-    out.join(STATE_DIR)
-        .join(TILES_SUBDIR)
-        .join(format!("{index}-of-{count}.json"))
+    tiles_state_dir(out).join(format!("{index}-of-{count}.json"))
 }
 
 /// The shard layouts (`n` of `i-of-n.json`) whose tile parts are in the
 /// state folder, and the part files, sorted.
 fn tile_parts(out: &Path) -> Result<BTreeMap<usize, Vec<(usize, PathBuf)>>> {
-    let dir = out.join(STATE_DIR).join(TILES_SUBDIR);
+    let dir = tiles_state_dir(out);
     let mut layouts: BTreeMap<usize, Vec<(usize, PathBuf)>> = BTreeMap::new();
     let entries = match std::fs::read_dir(&dir) {
         Ok(e) => e,
@@ -446,7 +449,7 @@ fn remove_stale_tile_parts(out: &Path, count: usize) -> Result<()> {
 
 /// The tile index of the whole build: the parts every shard left, merged.
 fn merged_tile_index(out: &Path) -> Result<crate::tiles::TileIndex> {
-    let dir = out.join(STATE_DIR).join(TILES_SUBDIR);
+    let dir = tiles_state_dir(out);
     let layouts = tile_parts(out)?;
     let (count, parts) = match layouts.len() {
         0 => {
@@ -1032,7 +1035,7 @@ pub fn finish(
     let to_map = crs_transform(flight.crs.as_ref(), index.crs.as_ref());
     if to_map.is_none() && crs_differ(flight.crs.as_ref(), index.crs.as_ref()) {
         return Err(Error::input(
-            index_path_of(out),
+            tiles_state_dir(out),
             format!(
                 "the tiles' CRS {:?} differs from the flight's {:?} and does not convert",
                 index.crs, flight.crs
@@ -1225,11 +1228,6 @@ pub fn finish(
         warnings,
         frames_reused: 0,
     })
-}
-
-/// Where a build's merged tile index would be reported from.
-fn index_path_of(out: &Path) -> PathBuf {
-    out.join(STATE_DIR).join(TILES_SUBDIR)
 }
 
 /// `[lat, lon]` of loc-frame position `loc` (the reference's order).
