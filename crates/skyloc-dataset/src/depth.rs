@@ -627,21 +627,27 @@ mod tests {
         }
     }
 
+    /// Our box splat of `pts` on a `w x h` grid equals the naive sum (to
+    /// 1e-4) and is valid exactly where the naive sum has support.
+    fn assert_box_matches_naive(pts: &[[f64; 3]], w: usize, h: usize, half: usize) {
+        let m = splat(pts, &params(w, h, SplatKernel::Box { half })).unwrap();
+        let naive = naive_ours(pts, w, h, half as i64, DEFAULT_WEIGHT_EPS);
+        for ((v, ok), e) in m.values.data.iter().zip(&m.valid).zip(&naive) {
+            match e {
+                Some(e) => {
+                    assert!(*ok);
+                    assert!((f64::from(*v) - e).abs() < 1e-4, "{v} vs {e}");
+                }
+                None => assert!(!*ok),
+            }
+        }
+    }
+
     #[test]
     fn box_splat_matches_naive() {
         let pts = cloud(150, 4);
         for half in [0, 1, 3] {
-            let m = splat(&pts, &params(25, 15, SplatKernel::Box { half })).unwrap();
-            let naive = naive_ours(&pts, 25, 15, half as i64, DEFAULT_WEIGHT_EPS);
-            for ((v, ok), e) in m.values.data.iter().zip(&m.valid).zip(&naive) {
-                match e {
-                    Some(e) => {
-                        assert!(*ok);
-                        assert!((f64::from(*v) - e).abs() < 1e-4, "{v} vs {e}");
-                    }
-                    None => assert!(!*ok),
-                }
-            }
+            assert_box_matches_naive(&pts, 25, 15, half);
         }
     }
 
@@ -653,18 +659,7 @@ mod tests {
         const { assert!(250 > 2 * BAND_ROWS) };
         let pts = cloud(400, 9);
         for half in [0, 2, 7, 100] {
-            let p = params(40, 250, SplatKernel::Box { half });
-            let m = splat(&pts, &p).unwrap();
-            let naive = naive_ours(&pts, 40, 250, half as i64, DEFAULT_WEIGHT_EPS);
-            for ((v, ok), e) in m.values.data.iter().zip(&m.valid).zip(&naive) {
-                match e {
-                    Some(e) => {
-                        assert!(*ok);
-                        assert!((f64::from(*v) - e).abs() < 1e-4, "{v} vs {e}");
-                    }
-                    None => assert!(!*ok),
-                }
-            }
+            assert_box_matches_naive(&pts, 40, 250, half);
         }
         let many = cloud(BIN_CHUNK * 2 + 1000, 10);
         let p = params(64, 230, SplatKernel::Box { half: 5 });
