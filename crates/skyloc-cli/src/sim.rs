@@ -3,7 +3,7 @@
 use clap::{Args, Subcommand, ValueEnum};
 use skyloc_sim::output::{FlightParams, MapExportParams, export_map, write_flight};
 use skyloc_sim::procedural::{ProceduralParams, ProceduralScene};
-use skyloc_sim::real::{RealElevation, RealScene, RealSceneParams};
+use skyloc_sim::real::{OutsideElevation, RealElevation, RealScene, RealSceneParams};
 use skyloc_sim::scene::Scene;
 use std::path::PathBuf;
 
@@ -55,6 +55,22 @@ pub struct SceneArgs {
     /// The real scene's CRS as an EPSG code.
     #[arg(long, conflicts_with = "crs_wkt")]
     epsg: Option<u32>,
+    /// Elevation where the DSM / cloud has no data: `ground` (its 5th
+    /// percentile) or a constant in metres. The real scene then covers the
+    /// whole ortho instead of only where the elevation has data.
+    #[arg(long, value_parser = parse_outside)]
+    outside_elevation: Option<OutsideElevation>,
+}
+
+/// `ground` or a finite number of metres.
+fn parse_outside(s: &str) -> Result<OutsideElevation, String> {
+    if s == "ground" {
+        return Ok(OutsideElevation::Ground);
+    }
+    match s.parse::<f64>() {
+        Ok(z) if z.is_finite() => Ok(OutsideElevation::Constant(z)),
+        _ => Err(format!("expected `ground` or metres, got `{s}`")),
+    }
 }
 
 impl SceneArgs {
@@ -93,6 +109,7 @@ impl SceneArgs {
             ortho: self.ortho.clone(),
             elevation,
             crs,
+            outside: self.outside_elevation,
             ..RealSceneParams::default()
         };
         let record = serde_json::json!({
@@ -101,6 +118,7 @@ impl SceneArgs {
                 "dsm": self.dsm,
                 "cloud": self.cloud,
                 "cloud_cell_m": self.cloud_cell,
+                "outside_elevation": self.outside_elevation,
             }
         });
         Ok((Box::new(RealScene::open(&params)?), record))

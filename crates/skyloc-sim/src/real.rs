@@ -23,6 +23,12 @@
 //!   one image (bilinear across tile seams), tiles on other grids are tried
 //!   in list order.
 //! * Elevation: [`RealElevation`]. DSM nodata becomes NaN.
+//! * Coverage: by default the scene is where both the ortho and the
+//!   elevation have data. With [`RealSceneParams::outside`] the scene is the
+//!   whole ortho, and wherever the elevation source has no data (outside its
+//!   coverage, or in holes the filling did not reach) the elevation is a
+//!   constant or the source's ground level ([`OutsideElevation`]); e.g. the
+//!   Autzen LiDAR covers 388 x 172 m of the 990 x 1337 m orthophoto.
 //! * CRS: declared CRSs must agree (same EPSG code when both have one, else
 //!   the same WKT text up to white space); an input that declares none takes
 //!   the declared one of the others, else [`RealSceneParams::crs`].
@@ -30,7 +36,8 @@
 //! Colour and elevation are bilinear between pixel centres; invalid
 //! neighbours are left out and the weights renormalised; a point whose own
 //! pixel is invalid is black / NaN. The extent is the intersection of the
-//! ortho and elevation extents; the native GSD is the ortho's pixel size.
+//! ortho and elevation extents (the ortho's with
+//! [`RealSceneParams::outside`]); the native GSD is the ortho's pixel size.
 
 use crate::scene::{MAX_WINDOW_PIXELS, Scene, SceneInfo, SceneWindow};
 use crate::{Error, Result};
@@ -44,6 +51,10 @@ use std::path::{Path, PathBuf};
 pub const DEFAULT_FILL_CELLS: usize = 3;
 /// Largest DSM grid built from a cloud, cells.
 const MAX_CLOUD_CELLS: usize = 1 << 26;
+/// Percentile of the valid elevation samples taken as the ground level
+/// ([`OutsideElevation::Ground`]): low enough to miss roofs and trees, above
+/// the few lowest outliers.
+pub const GROUND_PERCENTILE: f64 = 5.0;
 /// Tolerance (pixels) for tiles to count as being on one pixel grid.
 const GRID_TOLERANCE_PX: f64 = 1e-6;
 
@@ -66,6 +77,17 @@ pub enum RealElevation {
     Flat(f64),
 }
 
+/// The elevation used where the elevation source has no data (see the
+/// module documentation, "Coverage").
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum OutsideElevation {
+    /// A constant elevation, metres.
+    Constant(f64),
+    /// The source's ground level: the [`GROUND_PERCENTILE`]-th percentile of
+    /// its valid samples, metres.
+    Ground,
+}
+
 /// Inputs of a [`RealScene`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -82,6 +104,10 @@ pub struct RealSceneParams {
     /// up to this many cells from data, and the grid grows as far past the
     /// cloud's edge); cells farther away stay NaN.
     pub fill_cells: usize,
+    /// The elevation where the DSM / gridded cloud has no data; `Some`
+    /// makes the scene's extent the whole ortho. Ignored for
+    /// [`RealElevation::Flat`].
+    pub outside: Option<OutsideElevation>,
     /// The scene name; the first ortho's file stem when `None`.
     pub name: Option<String>,
 }
@@ -93,6 +119,7 @@ impl Default for RealSceneParams {
             elevation: RealElevation::Flat(0.0),
             crs: None,
             fill_cells: DEFAULT_FILL_CELLS,
+            outside: None,
             name: None,
         }
     }
@@ -266,11 +293,27 @@ fn fetch_z(r: &Raster<f32>, i: usize) -> Option<[f64; 4]> {
     z.is_finite().then(|| [f64::from(z), 0.0, 0.0, 0.0])
 }
 
-/// The elevation source: DSM tiles in native units, or a constant in metres.
+/// The elevation source: DSM tiles in native units (with the elevation in
+/// metres where they have no data, if any), or a constant in metres.
 #[derive(Debug, Clone)]
 enum Elevation {
-    Grid(Mosaic<f32>),
+    Grid(Mosaic<f32>, Option<f64>),
     Flat(f64),
+}
+
+/// The `percentile`-th percentile (0-100, nearest rank) of the finite
+/// samples of `rasters`; `None` when there is none.
+fn percentile_of(rasters: &[(PathBuf, Raster<f32>)], percentile: f64) -> Option<f64> {
+    let mut v: Vec<f32> = rasters
+        .iter()
+        .flat_map(|(_, r)| r.data.iter().copied().filter(|z| z.is_finite()))
+        .collect();
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_unstable_by(f32::total_cmp);
+    let rank = (percentile / 100.0 * (v.len() - 1) as f64).round() as usize;
+    v.get(rank.min(v.len() - 1)).map(|z| f64::from(*z))
 }
 
 /// A scene from an ortho and an elevation source (see the module
@@ -624,13 +667,28 @@ impl RealScene {
                         names.join(", ")
                     )));
                 }
+                let outside = match params.outside {
+                    None => None,
+                    Some(OutsideElevation::Constant(z)) => {
+                        if !z.is_finite() {
+                            return Err(Error::params(format!(
+                                "outside elevation {z} must be finite"
+                            )));
+                        }
+                        Some(z)
+                    }
+                    Some(OutsideElevation::Ground) => {
+                        percentile_of(&rasters, GROUND_PERCENTILE).map(|z| z * mpu)
+                    }
+                };
                 let m = Mosaic::new(rasters)?;
                 let (emin, emax) = (m.min, m.max);
+                let (mut omin, mut omax) = (min, max);
                 for k in 0..2 {
-                    min[k] = min[k].max(emin[k]);
-                    max[k] = max[k].min(emax[k]);
+                    omin[k] = omin[k].max(emin[k]);
+                    omax[k] = omax[k].min(emax[k]);
                 }
-                if !(min[0] < max[0] && min[1] < max[1]) {
+                if !(omin[0] < omax[0] && omin[1] < omax[1]) {
                     return Err(Error::Scene(format!(
                         "the ortho ({:?}..{:?}) and the elevation {} ({emin:?}..{emax:?}) do not overlap",
                         ortho.min,
@@ -638,7 +696,14 @@ impl RealScene {
                         names.join(", ")
                     )));
                 }
-                (Elevation::Grid(m), (lo * mpu, hi * mpu))
+                if outside.is_none() {
+                    (min, max) = (omin, omax);
+                }
+                if let Some(z) = outside {
+                    lo = lo.min(z / mpu);
+                    hi = hi.max(z / mpu);
+                }
+                (Elevation::Grid(m, outside), (lo * mpu, hi * mpu))
             }
             (None, RealElevation::Flat(z)) => (Elevation::Flat(*z), (*z, *z)),
             (None, _) => return Err(Error::params("elevation source without data")),
@@ -678,7 +743,10 @@ impl RealScene {
     /// Elevation in metres at native map coordinates.
     fn z_metres(&self, xn: f64, yn: f64) -> Option<f64> {
         match &self.elevation {
-            Elevation::Grid(m) => m.sample(xn, yn, fetch_z).map(|v| v[0] * self.mpu),
+            Elevation::Grid(m, outside) => m
+                .sample(xn, yn, fetch_z)
+                .map(|v| v[0] * self.mpu)
+                .or(*outside),
             Elevation::Flat(z) => Some(*z),
         }
     }

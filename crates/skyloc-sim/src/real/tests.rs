@@ -91,6 +91,45 @@ fn autzen_from_the_cloud() {
 }
 
 #[test]
+fn autzen_whole_ortho_with_ground_outside_the_lidar() {
+    let (Some(jpg), Some(las), Some(wkt)) = (
+        shared_data("autzen/autzen.jpg"),
+        shared_data("autzen/autzen_trim.las"),
+        shared_data("autzen/autzen-srs.wkt"),
+    ) else {
+        return;
+    };
+    let wkt = skyloc_core::fsutil::read_text(&wkt).unwrap();
+    let params = |outside| RealSceneParams {
+        ortho: vec![jpg.clone()],
+        elevation: RealElevation::Cloud {
+            path: las.clone(),
+            cell_m: 5.0,
+        },
+        crs: Some(Crs::from_wkt(wkt.clone())),
+        outside,
+        ..Default::default()
+    };
+    let lidar = RealScene::open(&params(None)).unwrap();
+    let whole = RealScene::open(&params(Some(OutsideElevation::Ground))).unwrap();
+    let ortho = skyloc_core::raster::read_u8(&jpg).unwrap();
+    let (w, h) = (ortho.width as f64 * 0.3048, ortho.height as f64 * 0.3048);
+    let [a, b] = [whole.info().min, whole.info().max];
+    assert!(((b[0] - a[0]) - w).abs() < 1e-6 && ((b[1] - a[1]) - h).abs() < 1e-6);
+    // The LiDAR strip is a small part of the ortho.
+    let [la, lb] = [lidar.info().min, lidar.info().max];
+    assert!((lb[0] - la[0]) * (lb[1] - la[1]) < 0.1 * w * h);
+    // Inside the strip both scenes agree; far from it the ground level is
+    // between the lowest and highest LiDAR elevation.
+    let c = [0.5 * (la[0] + lb[0]), 0.5 * (la[1] + lb[1])];
+    assert_eq!(lidar.height_at(c[0], c[1]), whole.height_at(c[0], c[1]));
+    let g = whole.height_at(a[0] + 10.0, b[1] - 10.0).unwrap();
+    let (lo, hi) = lidar.info().height_range;
+    assert!(g >= lo && g < hi, "ground {g} vs {lo}..{hi}");
+    assert_eq!(whole.info().height_range, (lo, hi));
+}
+
+#[test]
 fn brighton_from_the_dsm() {
     let (Some(ortho), Some(dsm)) = (
         shared_data("brighton/odm/odm_orthophoto.tif"),
@@ -242,6 +281,59 @@ fn crs_mismatch_no_overlap_no_georeference_no_elevation() {
     // A missing file is a core error naming it.
     let e = open(&ortho, &dir.path().join("missing.tif")).unwrap_err();
     assert!(e.to_string().contains("missing.tif"), "{e}");
+}
+
+#[test]
+fn outside_elevation_extends_the_scene_to_the_whole_ortho() {
+    // A 100 x 100 m ortho; a 50 x 60 m DSM in its north-west corner whose
+    // lowest 10 % of cells are 2 m, the rest 12.5 m, and one NaN hole.
+    let dir = tempfile::tempdir().unwrap();
+    let opts = WriteOptions::default();
+    let geo = GeoTransform::north_up(500_000.0, 4_000_100.0, 1.0, 1.0);
+    let ortho = dir.path().join("ortho.tif");
+    write_u8(
+        &ortho,
+        &geo_u8(100, 100, geo, Some(Crs::from_epsg(32615))),
+        &opts,
+    )
+    .unwrap();
+    let mut dsm = geo_f32(50, 60, geo, None, 12.5);
+    for z in dsm.data.iter_mut().take(300) {
+        *z = 2.0;
+    }
+    dsm.data[2000] = f32::NAN;
+    let dsm_path = dir.path().join("dsm.tif");
+    write_f32(&dsm_path, &dsm, &opts).unwrap();
+    let open = |outside| {
+        RealScene::open(&RealSceneParams {
+            ortho: vec![ortho.clone()],
+            elevation: RealElevation::Dsm(vec![dsm_path.clone()]),
+            outside,
+            ..Default::default()
+        })
+    };
+    let inside = (500_030.5, 4_000_070.5); // row 29, col 30: 12.5 m
+    let beyond = (500_080.0, 4_000_020.0); // outside the DSM
+    // Nearest-rank 5th percentile of 2999 valid samples: rank 150 of the
+    // sorted values, one of the 300 cells at 2 m.
+    let s = open(Some(OutsideElevation::Ground)).unwrap();
+    assert_eq!(s.info().min, [500_000.0, 4_000_000.0]);
+    assert_eq!(s.info().max, [500_100.0, 4_000_100.0]);
+    assert_eq!(s.info().height_range, (2.0, 12.5));
+    assert_eq!(s.height_at(inside.0, inside.1), Some(12.5));
+    assert_eq!(s.height_at(beyond.0, beyond.1), Some(2.0));
+    // The NaN hole (row 40, col 0) takes the fallback at its own centre.
+    assert_eq!(s.height_at(500_000.5, 4_000_059.5), Some(2.0));
+    let c = open(Some(OutsideElevation::Constant(-7.0))).unwrap();
+    assert_eq!(c.info().height_range, (-7.0, 12.5));
+    assert_eq!(c.height_at(beyond.0, beyond.1), Some(-7.0));
+    assert_eq!(c.height_at(inside.0, inside.1), Some(12.5));
+    // Without it the scene is the overlap, as before.
+    let n = open(None).unwrap();
+    assert_eq!(n.info().max, [500_050.0, 4_000_100.0]);
+    assert_eq!(n.height_at(beyond.0, beyond.1), None);
+    let bad = open(Some(OutsideElevation::Constant(f64::NAN))).unwrap_err();
+    assert!(bad.to_string().contains("outside elevation"), "{bad}");
 }
 
 #[test]
