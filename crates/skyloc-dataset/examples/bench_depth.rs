@@ -5,6 +5,7 @@
 //! cargo run --release -p skyloc-dataset --example bench_depth -- \
 //!     [--python /work/venv-peers/bin/python] [--points 300000] [--repeat 5]
 //! RAYON_NUM_THREADS=1 cargo run --release ...   # one thread
+//! cargo run --release ... -- --profile 200        # only ours at K = 11, 200 times (for perf)
 //! ```
 //!
 //! Sweeps K = 5, 11, 21, 41 (half = 2, 5, 10, 20) on a 960 x 540 grid: our
@@ -134,16 +135,29 @@ fn main() -> Res<()> {
     let mut python: Option<String> = None;
     let mut n_points = 300_000usize;
     let mut repeat = 5usize;
+    let mut profile = 0usize;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         match a.as_str() {
             "--python" => python = args.next(),
             "--points" => n_points = args.next().ok_or("--points N")?.parse()?,
             "--repeat" => repeat = args.next().ok_or("--repeat R")?.parse()?,
+            "--profile" => profile = args.next().ok_or("--profile N")?.parse()?,
             other => return Err(format!("unknown argument {other}").into()),
         }
     }
     let pts = synthetic_cloud(n_points);
+    if profile > 0 {
+        let ours = SplatParams {
+            width: GRID_W,
+            height: GRID_H,
+            kernel: SplatKernel::Box { half: 5 },
+            ..SplatParams::default()
+        };
+        let (t, c, _) = time_ms(profile, || Ok(splat(&pts, &ours)?))?;
+        println!("ours K = 11, {profile} runs: best wall {t:.2} ms, mean cpu {c:.2} ms");
+        return Ok(());
+    }
     println!(
         "depth splat bench: {n_points} points, grid {GRID_W} x {GRID_H}, rayon threads {}",
         rayon::current_num_threads()

@@ -226,20 +226,24 @@ struct Cell {
     fy: f64,
 }
 
-/// The highest point of a cell so far (`z = -inf`: none).
-#[derive(Clone, Copy)]
-struct Rec {
-    z: f64,
-    fx: f64,
-    fy: f64,
+/// The highest point of every cell of one grid row, as three columns
+/// (`z = -inf`: an empty cell); heights relative to [`RowBins::zref`],
+/// offsets from the cell centre in pixels. Columns of `f32` (what the
+/// binned points hold) let the per-cell weight loop vectorise.
+struct RowBest {
+    z: Vec<f32>,
+    fx: Vec<f32>,
+    fy: Vec<f32>,
 }
 
-impl Rec {
-    const EMPTY: Self = Self {
-        z: f64::NEG_INFINITY,
-        fx: 0.0,
-        fy: 0.0,
-    };
+impl RowBest {
+    fn new(w: usize) -> Self {
+        Self {
+            z: vec![f32::NEG_INFINITY; w],
+            fx: vec![0.0; w],
+            fy: vec![0.0; w],
+        }
+    }
 }
 
 /// Points per binning task (fixed, so results never depend on threads).
@@ -282,13 +286,18 @@ impl RowBins {
         h: usize,
     ) -> Self {
         let (wf, hf) = (w as f64, h as f64);
-        // Grid coordinates (u, t) of a finite point inside the grid.
+        // Grid coordinates (u, t) of a finite point inside the grid, by
+        // multiplications with the reciprocal pixel sizes (the cell rule:
+        // column floor((x - x0) * (1 / pw)), row floor((y_top - y) * (1 /
+        // ph)), both in [0, W] x [0, H]; a point on the far edge belongs to
+        // the last cell).
+        let (ipw, iph) = (1.0 / pw, 1.0 / ph);
         let in_grid = |p: &[f64; 3]| -> Option<(f64, f64)> {
             if !p.iter().all(|v| v.is_finite()) {
                 return None;
             }
-            let u = (p[0] - x0) / pw;
-            let t = (y_top - p[1]) / ph;
+            let u = (p[0] - x0) * ipw;
+            let t = (y_top - p[1]) * iph;
             ((0.0..=wf).contains(&u) && (0.0..=hf).contains(&t)).then_some((u, t))
         };
         let zref = points
@@ -297,7 +306,11 @@ impl RowBins {
             .map_or(0.0, |p| p[2]);
         let locate = |p: &[f64; 3]| -> Option<(usize, Binned)> {
             let (u, t) = in_grid(p)?;
-            let (c, r) = ((u as usize).min(w - 1), (t as usize).min(h - 1));
+            // u, t >= 0 here; u32 conversions are cheaper than usize ones.
+            let (c, r) = (
+                (u as u32 as usize).min(w - 1),
+                (t as u32 as usize).min(h - 1),
+            );
             Some((
                 r,
                 Binned {
@@ -308,14 +321,18 @@ impl RowBins {
                 },
             ))
         };
-        // Two passes over a chunk (count, then place), each locating the
-        // point again: cheaper than keeping N located records.
+        let row_of = |p: &[f64; 3]| -> Option<usize> {
+            let (_, t) = in_grid(p)?;
+            Some((t as u32 as usize).min(h - 1))
+        };
+        // Two passes over a chunk (count rows, then place located points):
+        // cheaper than keeping N located records.
         let chunks = points
             .par_chunks(BIN_CHUNK)
             .map(|chunk| {
                 let mut starts = vec![0usize; h + 1];
                 for p in chunk {
-                    if let Some((r, _)) = locate(p) {
+                    if let Some(r) = row_of(p) {
                         starts[r + 1] += 1;
                     }
                 }
@@ -352,22 +369,18 @@ impl RowBins {
     }
 
     /// The highest point of every cell of row `r` (first on ties), with
-    /// its offsets from the cell centre, into `best` (`z` relative to
-    /// [`zref`](Self::zref)).
-    fn winners(&self, r: usize, best: &mut [Rec]) {
-        best.fill(Rec::EMPTY);
+    /// its offsets from the cell centre, into `best`.
+    fn winners(&self, r: usize, best: &mut RowBest) {
+        best.z.fill(f32::NEG_INFINITY);
         for chunk in &self.chunks {
             let (a, b) = (chunk.starts[r], chunk.starts[r + 1]);
             for p in &chunk.pts[a..b] {
-                let z = f64::from(p.dz);
-                if let Some(rec) = best.get_mut(p.col as usize)
-                    && z > rec.z
+                let c = p.col as usize;
+                if let (Some(z), Some(fx), Some(fy)) =
+                    (best.z.get_mut(c), best.fx.get_mut(c), best.fy.get_mut(c))
+                    && p.dz > *z
                 {
-                    *rec = Rec {
-                        z,
-                        fx: f64::from(p.fx),
-                        fy: f64::from(p.fy),
-                    };
+                    (*z, *fx, *fy) = (p.dz, p.fx, p.fy);
                 }
             }
         }
@@ -421,27 +434,31 @@ pub fn splat(points: &[[f64; 3]], params: &SplatParams) -> Result<DepthMap> {
         return Err(Error::params("splat: no point falls inside the grid"));
     }
     let offset = sign * bins.zref + base;
-    let cell_of = |rec: &Rec| -> Option<Cell> {
-        (rec.z > f64::NEG_INFINITY).then_some(Cell {
-            v: sign * rec.z,
-            fx: rec.fx,
-            fy: rec.fy,
-        })
+    let push_cells = |best: &RowBest, cells: &mut Vec<Option<Cell>>| {
+        let row = best.z.iter().zip(&best.fx).zip(&best.fy);
+        cells.extend(row.map(|((&z, &fx), &fy)| {
+            (z > f32::NEG_INFINITY).then(|| Cell {
+                v: sign * f64::from(z),
+                fx: f64::from(fx),
+                fy: f64::from(fy),
+            })
+        }));
     };
     let mut data = vec![0f32; w * h];
     let mut valid = vec![false; w * h];
     // Output pixels from their sums: value and validity, and the value
     // range of the valid ones.
+    // Branch-free, so that it vectorises: an empty window (`d == 0`)
+    // divides by 1 and is masked.
     let put_rows = |data: &mut [f32], valid: &mut [bool], sums: &[[f64; 2]]| -> (f32, f32) {
         let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
         for ((o, ok), &[n, d]) in data.iter_mut().zip(valid.iter_mut()).zip(sums) {
-            if d > 0.0 {
-                let v = (offset + n / d) as f32;
-                *o = v;
-                *ok = true;
-                lo = lo.min(v);
-                hi = hi.max(v);
-            }
+            let has = d > 0.0;
+            let v = (offset + n / if has { d } else { 1.0 }) as f32;
+            *o = if has { v } else { 0.0 };
+            *ok = has;
+            lo = if has { lo.min(v) } else { lo };
+            hi = if has { hi.max(v) } else { hi };
         }
         (lo, hi)
     };
@@ -454,6 +471,7 @@ pub fn splat(points: &[[f64; 3]], params: &SplatParams) -> Result<DepthMap> {
             // of a row are made as the box sum asks for them, and the
             // output rows are finished at once.
             let band_px = BAND_ROWS * w;
+            let eps32 = eps as f32;
             data.par_chunks_mut(band_px)
                 .zip(valid.par_chunks_mut(band_px))
                 .enumerate()
@@ -461,7 +479,8 @@ pub fn splat(points: &[[f64; 3]], params: &SplatParams) -> Result<DepthMap> {
                     let b0 = band * BAND_ROWS;
                     let b1 = (b0 + BAND_ROWS).min(h);
                     let (s0, e0) = (b0.saturating_sub(half), (b1 + half).min(h));
-                    let mut best = vec![Rec::EMPTY; w];
+                    let mut best = RowBest::new(w);
+                    let mut weight = vec![0f32; w];
                     let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
                     boxsum::box_sum2_streamed(
                         w,
@@ -470,13 +489,22 @@ pub fn splat(points: &[[f64; 3]], params: &SplatParams) -> Result<DepthMap> {
                         |r, row| {
                             bins.winners(s0 + r, &mut best);
                             // Branch-free (cells are occupied at random):
-                            // empty cells have zero offsets, so the weight
+                            // empty cells have finite offsets, so the weight
                             // is finite and then masked.
-                            for (o, rec) in row.iter_mut().zip(&best) {
-                                let occupied = rec.z > f64::NEG_INFINITY;
-                                let s = 1.0 / (rec.fx * rec.fx + rec.fy * rec.fy + eps);
-                                let dv = sign * rec.z - base;
-                                *o = if occupied { [s * dv, s] } else { [0.0; 2] };
+                            // The weights in f32 first (a loop of plain
+                            // f32 columns, which vectorises), then the
+                            // pairs in f64.
+                            for ((s, &fx), &fy) in weight.iter_mut().zip(&best.fx).zip(&best.fy) {
+                                *s = 1.0 / (fx * fx + fy * fy + eps32);
+                            }
+                            for ((o, &z), &s) in row.iter_mut().zip(&best.z).zip(&weight) {
+                                let s = f64::from(s);
+                                let dv = sign * f64::from(z) - base;
+                                *o = if z > f32::NEG_INFINITY {
+                                    [s * dv, s]
+                                } else {
+                                    [0.0; 2]
+                                };
                             }
                         },
                         |r, sums| {
@@ -499,11 +527,11 @@ pub fn splat(points: &[[f64; 3]], params: &SplatParams) -> Result<DepthMap> {
                 })
         }
         SplatKernel::InverseDistance { half } => {
-            let mut best = vec![Rec::EMPTY; w];
+            let mut best = RowBest::new(w);
             let mut cells: Vec<Option<Cell>> = Vec::with_capacity(w * h);
             for r in 0..h {
                 bins.winners(r, &mut best);
-                cells.extend(best.iter().map(cell_of));
+                push_cells(&best, &mut cells);
             }
             let sums = idw(&cells, w, h, half, eps, base);
             put_rows(&mut data, &mut valid, &sums)
