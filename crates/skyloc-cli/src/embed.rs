@@ -35,6 +35,47 @@ pub struct EmbedArgs {
     pub threads: usize,
 }
 
+/// The retrieval EffiVGG of a command: a `skyloc train features` run's
+/// deploy model (`--features-run DIR`) or the shipped one.
+pub struct RetrievalModel {
+    /// The loaded model.
+    pub model: Model,
+    /// Its input side, pixels (the run's `config.json`).
+    pub size: usize,
+    /// Its ONNX bytes (rendered-view databases record their digest).
+    pub bytes: std::borrow::Cow<'static, [u8]>,
+    /// What the reports call it.
+    pub label: &'static str,
+}
+
+/// Loads `run`'s deploy model, or the shipped one when `None`.
+pub fn retrieval_model(
+    run: Option<&Path>,
+    opts: &skyloc_nn::infer::InferOptions,
+) -> anyhow::Result<RetrievalModel> {
+    Ok(match run {
+        Some(dir) => {
+            let (model, size) = skyloc_features::train::load_run_model(dir, opts)
+                .map_err(|e| BadInput(e.to_string()))?;
+            let path = dir.join(skyloc_features::train::DEPLOY_ONNX);
+            let bytes =
+                std::fs::read(&path).map_err(|e| BadInput(format!("{}: {e}", path.display())))?;
+            RetrievalModel {
+                model,
+                size,
+                bytes: bytes.into(),
+                label: "EffiVGG (--features-run, fused)",
+            }
+        }
+        None => RetrievalModel {
+            model: skyloc_features::builtin::model(opts)?,
+            size: skyloc_features::builtin::input_size()?,
+            bytes: skyloc_features::builtin::MODEL.into(),
+            label: "EffiVGG (shipped, fused)",
+        },
+    })
+}
+
 fn images(inputs: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
     let mut out = Vec::new();
     for input in inputs {

@@ -45,6 +45,13 @@ pub struct LocalizeArgs {
     /// Pose model (default: the shipped one).
     #[arg(long)]
     pub model: Option<PathBuf>,
+    /// Retrieve (tiles and rendered views) with a `skyloc train features`
+    /// run (its effivgg.onnx and config.json) instead of the shipped
+    /// EffiVGG, e.g. one trained on this map; the views must have been
+    /// embedded with it (`skyloc train views --features-run`). The pose
+    /// model keeps its own backbone.
+    #[arg(long, value_name = "DIR")]
+    pub features_run: Option<PathBuf>,
     /// Localise this variant of a flight's frames (e.g. `night`).
     #[arg(long)]
     pub variant: Option<String>,
@@ -181,8 +188,8 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
         Some(p) => PoseRegressor::load(p, &opts).map_err(|e| BadInput(e.to_string()))?,
         None => skyloc_pose::builtin::regressor(&opts)?,
     };
-    let features = skyloc_features::builtin::model(&opts)?;
-    let size = skyloc_features::builtin::input_size()?;
+    let retrieval = crate::embed::retrieval_model(args.features_run.as_deref(), &opts)?;
+    let (features, size) = (&retrieval.model, retrieval.size);
     let input = gather(&args)?;
     let cloud = if args.no_icp { None } else { map_cloud(&args)? };
     eprintln!(
@@ -192,9 +199,9 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
             .as_ref()
             .map_or(String::new(), |c| format!(", {} cloud points", c.len()))
     );
-    let map = MapIndex::build(&args.map, &features, size, cloud.as_deref())
+    let map = MapIndex::build(&args.map, features, size, cloud.as_deref())
         .map_err(|e| BadInput(e.to_string()))?;
-    let views = load_views(&args, size, &map)?;
+    let views = load_views(&args, &retrieval.bytes, size, &map)?;
     let enhancer = Enhancer::builtin(
         &opts,
         EnhanceParams {
@@ -221,7 +228,7 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
     let loc = Localizer {
         params,
         regressor: Some(&regressor),
-        features: Some((&features, size)),
+        features: Some((features, size)),
         enhancer: Some(&enhancer),
         map: &map,
         views: views.as_ref(),
@@ -291,6 +298,11 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
         "localised": estimates.iter().filter(|e| e.is_some()).count(),
         "mean_ms_without_icp": mean(&ms),
         "mean_icp_s": mean(&icp_s),
+        "retrieval_model": {
+            "label": retrieval.label,
+            "digest": skyloc_pose::views::model_digest(&retrieval.bytes),
+            "input_size": size,
+        },
         "frames_detail": report,
     });
     if let Some(gt) = &input.gt {
@@ -356,6 +368,7 @@ const VIEWS_ON_MAP_SHARE: f64 = 0.5;
 /// the shipped one, left out with a note).
 fn load_views(
     args: &LocalizeArgs,
+    model_bytes: &[u8],
     size: usize,
     map: &MapIndex,
 ) -> anyhow::Result<Option<ViewIndex>> {
@@ -386,7 +399,7 @@ fn load_views(
             skyloc_pose::builtin::VIEWS_NAME.to_owned(),
         ),
     };
-    v.check_model(skyloc_features::builtin::MODEL, size, &origin)
+    v.check_model(model_bytes, size, &origin)
         .map_err(|e| BadInput(e.to_string()))?;
     let margin = LocalizeParams::default().map_margin_m;
     let on_map = v

@@ -262,17 +262,9 @@ fn retrieval_section(
     out: &mut Out,
 ) -> anyhow::Result<()> {
     let opts = crate::enhance::infer_options(&args.backend, args.threads)?;
-    let (model, size, label) = match &args.features_run {
-        Some(dir) => {
-            let (m, s) = skyloc_features::train::load_run_model(dir, &opts).map_err(bad)?;
-            (m, s, "EffiVGG (--features-run, fused)")
-        }
-        None => (
-            skyloc_features::builtin::model(&opts)?,
-            skyloc_features::builtin::input_size()?,
-            "EffiVGG (shipped, fused)",
-        ),
-    };
+    let crate::embed::RetrievalModel {
+        model, size, label, ..
+    } = crate::embed::retrieval_model(args.features_run.as_deref(), &opts)?;
     let norm = model
         .contract()
         .inputs

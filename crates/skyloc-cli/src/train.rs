@@ -36,6 +36,11 @@ pub struct TrainViewsArgs {
     /// Output folder (views.npy, views.json), e.g. the pose model's folder.
     #[arg(short, long)]
     pub out: PathBuf,
+    /// Embed with a `skyloc train features` run (its effivgg.onnx and
+    /// config.json) instead of the shipped EffiVGG; `skyloc localize` then
+    /// needs the same `--features-run`.
+    #[arg(long, value_name = "DIR")]
+    pub features_run: Option<PathBuf>,
     /// Inference threads (0 = engine default).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
@@ -291,16 +296,15 @@ pub fn run(cmd: TrainCommand) -> anyhow::Result<()> {
 
 fn views(a: &TrainViewsArgs) -> anyhow::Result<()> {
     let opts = crate::enhance::infer_options("tract", a.threads)?;
-    let features = skyloc_features::builtin::model(&opts)?;
-    let size = skyloc_features::builtin::input_size()?;
+    let features = crate::embed::retrieval_model(a.features_run.as_deref(), &opts)?;
     let mut progress = |done: usize, total: usize| {
         eprintln!("embedded {done}/{total} views");
     };
     let v = skyloc_pose::views::ViewIndex::build(
         &a.flights,
-        &features,
-        skyloc_features::builtin::MODEL,
-        size,
+        &features.model,
+        &features.bytes,
+        features.size,
         &mut progress,
     )
     .map_err(|e| crate::BadInput(e.to_string()))?;

@@ -477,6 +477,54 @@ fn localize_writes_poses_and_a_report_and_names_a_bad_map() {
             .unwrap();
     assert_eq!(report["localised"], 1);
     assert!(report["frames_detail"][0]["tile"].is_string());
+    let shipped = report["retrieval_model"].clone();
+    assert!(shipped["label"].as_str().unwrap().contains("shipped"));
+    // The shipped model's folder is a `skyloc train features` run folder:
+    // through --features-run it gives the same model (digest), the same
+    // views check and the same poses.
+    let run_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../skyloc-features/model");
+    let out2 = dir.path().join("poses-run.txt");
+    let r = skyloc(&[
+        "localize",
+        img.to_str().unwrap(),
+        "--map",
+        map.to_str().unwrap(),
+        "--no-icp",
+        "--features-run",
+        run_dir.to_str().unwrap(),
+        "-o",
+        out2.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert_eq!(std::fs::read_to_string(&out2).unwrap(), text);
+    let report2: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out2.with_extension("json")).unwrap())
+            .unwrap();
+    assert_eq!(report2["retrieval_model"]["digest"], shipped["digest"]);
+    assert!(
+        report2["retrieval_model"]["label"]
+            .as_str()
+            .unwrap()
+            .contains("--features-run")
+    );
+    // A run folder without config.json: exit 2, naming the file.
+    let r = skyloc(&[
+        "localize",
+        img.to_str().unwrap(),
+        "--map",
+        map.to_str().unwrap(),
+        "--no-icp",
+        "--features-run",
+        dir.path().to_str().unwrap(),
+        "-o",
+        out2.to_str().unwrap(),
+    ]);
+    assert_eq!(r.status.code(), Some(2));
+    let err = String::from_utf8(r.stderr).unwrap();
+    assert!(
+        err.contains("config.json") && !err.contains("panicked"),
+        "{err}"
+    );
     // ICP asked for on plain images: not localised, with the reason.
     let r = skyloc(&[
         "localize",
