@@ -228,6 +228,35 @@ fn bad_inputs_are_reported() {
         .to_string();
         assert!(e.contains("CRS"), "{e}");
     }
+    // A DSM in another CRS than the flight: an error naming the DSM.
+    let mut other = Flight::read(&folder).unwrap();
+    other.crs = Some(skyloc_core::crs::Crs::from_epsg(32615));
+    assert!(!other.map.dsm.is_empty());
+    let mut dsm = skyloc_core::raster::read_f32(folder.join(&other.map.dsm[0])).unwrap();
+    dsm.crs = Some(skyloc_core::crs::Crs::from_epsg(32616));
+    skyloc_core::raster::geotiff::write_f32(
+        &folder.join("dsm-other-crs.tif"),
+        &dsm,
+        &skyloc_core::raster::geotiff::WriteOptions::default(),
+    )
+    .unwrap();
+    other.map.dsm = vec!["dsm-other-crs.tif".into()];
+    let e = build::build(
+        &BuildInput {
+            flight: other,
+            root: folder.clone(),
+        },
+        &tmp.path().join("d"),
+        &small_params(),
+        &quiet,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("dsm-other-crs.tif") && e.contains("DSM's CRS"),
+        "{e}"
+    );
+    assert!(!tmp.path().join("d").join("tiles.json").exists());
 }
 
 #[test]

@@ -620,6 +620,20 @@ pub fn work(
             .iter()
             .map(|r| skyloc_core::raster::Dsm::open(input.path(r)))
             .collect::<std::result::Result<Vec<_>, _>>()?;
+        // Footprints intersect rays in the flight's frame with the DSM:
+        // a DSM in another CRS would give silently wrong ground.
+        for (rel, d) in input.flight.map.dsm.iter().zip(&tiles) {
+            let crs = d.raster().crs.as_ref();
+            if crs_differ(crs, input.flight.crs.as_ref()) {
+                return Err(Error::input(
+                    input.path(rel),
+                    format!(
+                        "the DSM's CRS {crs:?} differs from the flight's {:?}",
+                        input.flight.crs
+                    ),
+                ));
+            }
+        }
         Some(DsmMosaic(tiles))
     };
     let sides = input
