@@ -390,7 +390,10 @@ pub struct IcpSummary {
     pub points: usize,
     /// How far ICP moved the camera centre, metres.
     pub correction_m: f64,
-    /// Accepted (fitness high enough, correction small enough).
+    /// Accepted: ICP made at least one update (it makes none where the
+    /// problem is degenerate, e.g. over flat ground, which constrains
+    /// neither the position along the ground nor the heading), the fitness
+    /// is high enough and the correction small enough.
     pub accepted: bool,
     /// Heading offset of the kept start from the coarse pose, degrees.
     pub yaw_offset_deg: f64,
@@ -694,10 +697,13 @@ pub fn refine_headings(
             };
             seconds += s2.seconds;
             let correction = skyloc_metrics::pose::position_error(&start, &refined);
+            let iterations = s1.iterations + s2.iterations;
             let summary = IcpSummary {
-                iterations: s1.iterations + s2.iterations,
+                iterations,
                 correction_m: correction,
-                accepted: s2.fitness >= p.min_fitness && correction <= p.max_correction_m,
+                accepted: iterations > 0
+                    && s2.fitness >= p.min_fitness
+                    && correction <= p.max_correction_m,
                 ..s2
             };
             (refined, summary)
@@ -758,7 +764,7 @@ pub fn refine(
         iterations,
         points: src.len(),
         correction_m: correction,
-        accepted: r.fitness >= p.min_fitness && correction <= p.max_correction_m,
+        accepted: iterations > 0 && r.fitness >= p.min_fitness && correction <= p.max_correction_m,
         yaw_offset_deg: 0.0,
         hypotheses: 1,
         seconds: t0.elapsed().as_secs_f64(),
@@ -844,6 +850,43 @@ mod tests {
             skyloc_metrics::pose::rotation_error_deg(&truth, &refined)
                 < skyloc_metrics::pose::rotation_error_deg(&truth, &off)
         );
+    }
+
+    #[test]
+    fn flat_ground_is_degenerate_and_not_accepted() {
+        // A nadir camera 120 m over a plane: the depth constrains height,
+        // roll and pitch, not the position along the plane or the heading.
+        let k = Intrinsics::from_fov(64, 48, 60.0).unwrap();
+        let [w, x, y, z] = NADIR_NORTH_UP;
+        let nadir = Quat::new(w, x, y, z).unwrap();
+        let start = Pose::from_rotation_and_center(nadir, [14.0, -17.0, 120.0]);
+        let depth = Raster::new(64, 48, 1, vec![120.0f32; 64 * 48]).unwrap();
+        let mut plane = Vec::new();
+        for i in -200..=200 {
+            for j in -200..=200 {
+                plane.push([f64::from(i) * 2.0, f64::from(j) * 2.0, 0.0]);
+            }
+        }
+        let target = Target::new(
+            &plane,
+            &IcpParams::new(Method::PointToPlane).target_options(),
+        )
+        .unwrap();
+        let p = IcpRefineParams {
+            stride: 2,
+            ..IcpRefineParams::default()
+        };
+        let (_, s) = refine(&start, &depth, &k, &target, &p).unwrap().unwrap();
+        assert!(s.iterations == 0 && !s.accepted, "{s:?}");
+        let p = IcpRefineParams {
+            yaw_hypotheses: 4,
+            heading_survivors: 2,
+            ..p
+        };
+        let (_, s) = refine_headings(&start, &depth, &k, &target, &p)
+            .unwrap()
+            .unwrap();
+        assert!(s.iterations == 0 && !s.accepted, "{s:?}");
     }
 
     #[test]
