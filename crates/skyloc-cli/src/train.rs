@@ -137,6 +137,13 @@ pub struct TrainFeaturesArgs {
     /// Low-light renders per training frame.
     #[arg(long, default_value_t = skyloc_features::night::DEFAULT_RENDERS)]
     pub night_renders: usize,
+    /// Add CLDP (contrastive learning with dynamic prototypes) to the loss
+    /// with this weight (off when absent).
+    #[arg(long, value_name = "WEIGHT")]
+    pub cldp: Option<f64>,
+    /// CLDP prototypes per step (at most twice the batch's pairs).
+    #[arg(long, default_value_t = skyloc_features::loss::CldpParams::default().prototypes)]
+    pub cldp_prototypes: usize,
     /// CPU threads (0 = all).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
@@ -231,6 +238,11 @@ pub fn run(cmd: TrainCommand) -> anyhow::Result<()> {
             p.night.probability = a.night;
             p.night.enhanced_share = a.night_enhanced;
             p.night.renders = a.night_renders;
+            p.cldp = a.cldp.map(|weight| skyloc_features::train::CldpTerm {
+                weight,
+                prototypes: a.cldp_prototypes,
+                ..Default::default()
+            });
             if a.no_attention {
                 p.net.attention_stages = [false; skyloc_features::model::STAGES];
             }

@@ -46,7 +46,7 @@ use skyloc_nn::train::{CandleGraph, LogRecord, StepOutput, TrainConfig, train};
 use skyloc_nn::{Graph, Tensor};
 
 use crate::data::{ImageStack, RetrievalData, Split};
-use crate::loss::{InfoNceParams, initial_log_scale, weighted_info_nce};
+use crate::loss::{CldpParams, InfoNceParams, cldp, initial_log_scale, weighted_info_nce};
 use crate::model::{EffiVggParams, IMAGENET_MEAN, IMAGENET_STD, build_train, reparameterize};
 use crate::night::{NightAugment, Sensor, night_stack};
 use crate::sampler::{ExclusiveSampler, SamplerParams, TrainPair};
@@ -109,6 +109,10 @@ pub struct TrainFeaturesParams {
     pub augment: bool,
     /// Low-light training frames (off by default).
     pub night: NightAugment,
+    /// CLDP as a second loss term (off by default; not written to
+    /// `config.json` when off, so earlier runs' configs stay the same).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cldp: Option<CldpTerm>,
     /// Threads of the rayon pool the run executes in (data loading and
     /// candle's CPU kernels; 0 = all cores).
     pub threads: usize,
@@ -134,7 +138,108 @@ impl Default for TrainFeaturesParams {
             weighted: true,
             augment: true,
             night: NightAugment::default(),
+            cldp: None,
             threads: 2,
+        }
+    }
+}
+
+/// Default weight of the CLDP term next to the weighted InfoNCE.
+pub const DEFAULT_CLDP_WEIGHT: f64 = 0.5;
+
+/// CLDP (LumiLoc's contrastive learning with dynamic prototypes) as a
+/// second term of the training loss: `loss = InfoNCE + weight * CLDP`, with
+/// CLDP on the batch's drone and tile descriptors together (`[2B, D]`, so
+/// that a frame and its tile tend to share a prototype), prototypes
+/// re-clustered every step (seeded by the run seed and the step) and capped
+/// at the batch's `2B` descriptors.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct CldpTerm {
+    /// Weight of the CLDP total.
+    pub weight: f64,
+    /// Prototypes per step (at most `2B`).
+    pub prototypes: usize,
+    /// Lloyd iterations per step.
+    pub kmeans_iters: usize,
+    /// Margin of the push term (squared distance).
+    pub margin: f64,
+    /// Temperature of the instance term.
+    pub temperature: f64,
+    /// Weight of the prototype term inside CLDP.
+    pub prototype_weight: f64,
+    /// Weight of the instance term inside CLDP.
+    pub instance_weight: f64,
+}
+
+impl Default for CldpTerm {
+    fn default() -> Self {
+        let p = CldpParams::default();
+        Self {
+            weight: DEFAULT_CLDP_WEIGHT,
+            prototypes: p.prototypes,
+            kmeans_iters: p.kmeans_iters,
+            margin: p.margin,
+            temperature: p.temperature,
+            prototype_weight: p.prototype_weight,
+            instance_weight: p.instance_weight,
+        }
+    }
+}
+
+impl CldpTerm {
+    /// Errors unless the weight is finite and > 0 and there are at least 2
+    /// prototypes (the loss checks the rest).
+    pub fn validate(&self) -> Result<()> {
+        if !(self.weight.is_finite() && self.weight > 0.0) {
+            return Err(Error::Param {
+                name: "cldp.weight",
+                reason: format!("{} must be finite and > 0", self.weight),
+            });
+        }
+        if self.prototypes < 2 {
+            return Err(Error::Param {
+                name: "cldp.prototypes",
+                reason: format!("{} prototypes; need at least 2", self.prototypes),
+            });
+        }
+        Ok(())
+    }
+
+    /// `weight * CLDP` of one step's drone and tile descriptors (`[B, D]`
+    /// each, taken together), and the unweighted CLDP value; `None` when
+    /// fewer than 2 prototypes fit.
+    pub fn loss(
+        &self,
+        drone: &CTensor,
+        tile: &CTensor,
+        seed: u64,
+    ) -> Result<Option<(CTensor, f64)>> {
+        let both = CTensor::cat(&[drone, tile], 0).map_err(Error::train)?;
+        let cp = self.params(both.dims().first().copied().unwrap_or(0), seed);
+        if cp.prototypes < 2 {
+            return Ok(None);
+        }
+        let c = cldp(&both, &cp)?;
+        let value = c
+            .total
+            .to_dtype(candle_core::DType::F64)
+            .and_then(|t| t.to_scalar::<f64>())
+            .map_err(Error::train)?;
+        let weighted = c.total.affine(self.weight, 0.0).map_err(Error::train)?;
+        Ok(Some((weighted, value)))
+    }
+
+    /// The loss settings of one step with `features` descriptors.
+    fn params(&self, features: usize, seed: u64) -> CldpParams {
+        CldpParams {
+            prototypes: self.prototypes.min(features),
+            kmeans_iters: self.kmeans_iters,
+            margin: self.margin,
+            temperature: self.temperature,
+            prototype_weight: self.prototype_weight,
+            instance_weight: self.instance_weight,
+            seed,
         }
     }
 }
@@ -594,6 +699,9 @@ fn run(
             reason: "the contract has no normalisation".into(),
         })?;
     params.night.validate()?;
+    if let Some(c) = &params.cldp {
+        c.validate()?;
+    }
     let data = RetrievalData::load(dataset, params.size, &norm)?;
     let night = NightFrames::load(&params.night, &data.train, &norm)?;
     let (pairs, links, ious) = training_pairs(&data.train);
@@ -675,7 +783,15 @@ fn run(
             None
         };
         let theta = g.parameter(LOG_SCALE_PARAM)?;
-        let loss = weighted_info_nce(&d, &t, iou.as_ref(), theta, &info).map_err(nn)?;
+        let mut loss = weighted_info_nce(&d, &t, iou.as_ref(), theta, &info).map_err(nn)?;
+        let mut extra = Vec::new();
+        if let Some(term) = &params.cldp
+            && let Some((weighted, value)) =
+                term.loss(&d, &t, params.train.seed ^ step).map_err(nn)?
+        {
+            extra.push(("cldp".to_owned(), value));
+            loss = (loss + weighted).map_err(skyloc_nn::Error::train)?;
+        }
         let temperature = (-f64::from(
             theta
                 .flatten_all()
@@ -691,20 +807,29 @@ fn run(
             metrics: BTreeMap::from([
                 ("temperature".to_owned(), temperature),
                 ("batch".to_owned(), batch.len() as f64),
-            ]),
+            ])
+            .into_iter()
+            .chain(extra)
+            .collect(),
         })
     };
     let mut progress_plain = |r: &LogRecord| progress(r);
     // The checkpoint also belongs to the network, input and loss settings.
     let mut config = params.train.clone();
-    config.context = skyloc_nn::train::context_digest(&(
+    // (CLDP joins the digest only when on, so that earlier checkpoints
+    // still resume.)
+    let base = (
         &params.net,
         params.net_seed,
         params.size,
         params.weighted,
         params.augment,
         &params.night,
-    ))?;
+    );
+    config.context = match &params.cldp {
+        None => skyloc_nn::train::context_digest(&base)?,
+        Some(c) => skyloc_nn::train::context_digest(&(base, c))?,
+    };
     let report = train(
         &mut model,
         &config,
@@ -1020,6 +1145,59 @@ mod tests {
             .unwrap();
         let e = RetrievalData::load(dir.path(), 32, &norm).unwrap_err();
         assert!(e.to_string().contains("tiles.json"), "{e}");
+    }
+
+    #[test]
+    fn cldp_term_is_weighted_cldp_of_drones_and_tiles_together() {
+        let mut rng = SplitMix64::new(3);
+        let mut unit = |n: usize| -> CTensor {
+            let d = 8;
+            let mut v: Vec<f32> = (0..n * d).map(|_| rng.uniform() as f32 - 0.5).collect();
+            for row in v.chunks_mut(d) {
+                let norm = row.iter().map(|x| x * x).sum::<f32>().sqrt();
+                row.iter_mut().for_each(|x| *x /= norm);
+            }
+            CTensor::from_vec(v, (n, d), &Device::Cpu).unwrap()
+        };
+        let (d, t) = (unit(3), unit(3));
+        let term = CldpTerm {
+            weight: 0.25,
+            prototypes: 50,
+            ..CldpTerm::default()
+        };
+        let (weighted, value) = term.loss(&d, &t, 9).unwrap().unwrap();
+        // Prototypes capped at the 6 descriptors; the same as cldp() on the
+        // concatenation with those settings.
+        let both = CTensor::cat(&[&d, &t], 0).unwrap();
+        let direct = cldp(&both, &term.params(6, 9)).unwrap();
+        assert_eq!(direct.prototypes.len(), 6);
+        let direct_v = f64::from(direct.total.to_scalar::<f32>().unwrap());
+        assert!(
+            (value - direct_v).abs() < 1e-6 && value.is_finite(),
+            "{value} {direct_v}"
+        );
+        let w = f64::from(weighted.to_scalar::<f32>().unwrap());
+        assert!((w - 0.25 * value).abs() < 1e-6, "{w} {value}");
+        // One descriptor each: 2 prototypes still fit; validation refuses
+        // a non-positive weight and fewer than 2 prototypes.
+        assert!(term.loss(&unit(1), &unit(1), 1).unwrap().is_some());
+        assert!(
+            CldpTerm {
+                weight: 0.0,
+                ..CldpTerm::default()
+            }
+            .validate()
+            .is_err()
+        );
+        assert!(
+            CldpTerm {
+                prototypes: 1,
+                ..CldpTerm::default()
+            }
+            .validate()
+            .is_err()
+        );
+        assert!(CldpTerm::default().validate().is_ok());
     }
 
     #[test]
