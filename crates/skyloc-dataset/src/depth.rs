@@ -246,6 +246,10 @@ impl RowBest {
     }
 }
 
+/// How far (pixels) outside the grid a point may round and still count as
+/// on its edge (see `RowBins::new`).
+const EDGE_SLACK_PX: f64 = 1e-9;
+
 /// Points per binning task (fixed, so results never depend on threads).
 const BIN_CHUNK: usize = 1 << 16;
 
@@ -287,10 +291,12 @@ impl RowBins {
     ) -> Self {
         let (wf, hf) = (w as f64, h as f64);
         // Grid coordinates (u, t) of a finite point inside the grid, by
-        // multiplications with the reciprocal pixel sizes (the cell rule:
-        // column floor((x - x0) * (1 / pw)), row floor((y_top - y) * (1 /
-        // ph)), both in [0, W] x [0, H]; a point on the far edge belongs to
-        // the last cell).
+        // multiplications with the reciprocal pixel sizes. The cell rule:
+        // u = (x - x0) * (1 / pw), t = (y_top - y) * (1 / ph); a point with
+        // u in [-EDGE_SLACK_PX, W + EDGE_SLACK_PX] (t likewise) is in the
+        // grid, clamped into [0, W] x [0, H], in cell (floor(u), floor(t)),
+        // the far edge in the last cell. The slack keeps the points that
+        // define a fitted extent, which rounding can put a few ulps outside.
         let (ipw, iph) = (1.0 / pw, 1.0 / ph);
         let in_grid = |p: &[f64; 3]| -> Option<(f64, f64)> {
             if !p.iter().all(|v| v.is_finite()) {
@@ -298,7 +304,9 @@ impl RowBins {
             }
             let u = (p[0] - x0) * ipw;
             let t = (y_top - p[1]) * iph;
-            ((0.0..=wf).contains(&u) && (0.0..=hf).contains(&t)).then_some((u, t))
+            let inside = (-EDGE_SLACK_PX..=wf + EDGE_SLACK_PX).contains(&u)
+                && (-EDGE_SLACK_PX..=hf + EDGE_SLACK_PX).contains(&t);
+            inside.then_some((u.clamp(0.0, wf), t.clamp(0.0, hf)))
         };
         let zref = points
             .iter()
@@ -652,6 +660,39 @@ mod tests {
             },
             kernel,
             ..SplatParams::default()
+        }
+    }
+
+    #[test]
+    fn points_on_the_fitted_extent_edges_fall_in_the_corner_cells() {
+        // Awkward extents (not multiples of the pixel size): the four
+        // extreme points must land in the four corner cells.
+        let mut s = 77u64;
+        let mut u = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for _ in 0..500 {
+            let (x0, y0) = (u() * 1e5 - 5e4, u() * 1e5 - 5e4);
+            let (x1, y1) = (x0 + 0.1 + u() * 900.0, y0 + 0.1 + u() * 700.0);
+            let pts = vec![[x0, y0, 1.0], [x1, y0, 2.0], [x0, y1, 3.0], [x1, y1, 4.0]];
+            let (w, h) = (7, 5);
+            let p = SplatParams {
+                width: w,
+                height: h,
+                extent: SplatExtent::FitCloud,
+                kernel: SplatKernel::Box { half: 0 },
+                ..SplatParams::default()
+            };
+            let m = splat(&pts, &p).unwrap();
+            let at = |c: usize, r: usize| m.valid[r * w + c].then(|| m.values.data[r * w + c]);
+            // Row 0 is the largest y (north-up).
+            assert_eq!(at(0, h - 1), Some(1.0), "{x0} {y0} {x1} {y1}");
+            assert_eq!(at(w - 1, h - 1), Some(2.0), "{x0} {y0} {x1} {y1}");
+            assert_eq!(at(0, 0), Some(3.0), "{x0} {y0} {x1} {y1}");
+            assert_eq!(at(w - 1, 0), Some(4.0), "{x0} {y0} {x1} {y1}");
         }
     }
 
