@@ -55,11 +55,8 @@ pub fn retrieval_model(
 ) -> anyhow::Result<RetrievalModel> {
     Ok(match run {
         Some(dir) => {
-            let (model, size) = skyloc_features::train::load_run_model(dir, opts)
+            let (model, size, bytes) = skyloc_features::train::load_run_model_bytes(dir, opts)
                 .map_err(|e| BadInput(e.to_string()))?;
-            let path = dir.join(skyloc_features::train::DEPLOY_ONNX);
-            let bytes =
-                std::fs::read(&path).map_err(|e| BadInput(format!("{}: {e}", path.display())))?;
             RetrievalModel {
                 model,
                 size,

@@ -394,6 +394,13 @@ fn load_views(
                 dir.display().to_string(),
             )
         }
+        (None, None) if args.features_run.is_some() => {
+            // The shipped views hold the shipped EffiVGG's descriptors.
+            eprintln!(
+                "--features-run without --views: no rendered-view database (build one with `skyloc train views --features-run`); positions come from the regression"
+            );
+            return Ok(None);
+        }
         (None, None) => (
             skyloc_pose::builtin::views()?,
             skyloc_pose::builtin::VIEWS_NAME.to_owned(),

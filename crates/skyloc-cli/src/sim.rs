@@ -58,7 +58,7 @@ pub struct SceneArgs {
     /// Elevation where the DSM / cloud has no data: `ground` (its 5th
     /// percentile) or a constant in metres. The real scene then covers the
     /// whole ortho instead of only where the elevation has data.
-    #[arg(long, value_parser = parse_outside)]
+    #[arg(long, value_parser = parse_outside, requires = "ortho", allow_negative_numbers = true)]
     outside_elevation: Option<OutsideElevation>,
 }
 

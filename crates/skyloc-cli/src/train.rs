@@ -142,7 +142,7 @@ pub struct TrainFeaturesArgs {
     #[arg(long, value_name = "WEIGHT")]
     pub cldp: Option<f64>,
     /// CLDP prototypes per step (at most twice the batch's pairs).
-    #[arg(long, default_value_t = skyloc_features::loss::CldpParams::default().prototypes)]
+    #[arg(long, default_value_t = skyloc_features::loss::CldpParams::default().prototypes, requires = "cldp")]
     pub cldp_prototypes: usize,
     /// CPU threads (0 = all).
     #[arg(long, default_value_t = 0)]

@@ -480,9 +480,23 @@ fn localize_writes_poses_and_a_report_and_names_a_bad_map() {
     let shipped = report["retrieval_model"].clone();
     assert!(shipped["label"].as_str().unwrap().contains("shipped"));
     // The shipped model's folder is a `skyloc train features` run folder:
-    // through --features-run it gives the same model (digest), the same
-    // views check and the same poses.
+    // through --features-run it gives the same model (digest). Without
+    // --views a run's model has no rendered-view database (the shipped one
+    // holds the shipped model's descriptors), so the poses are those of
+    // --no-views with the shipped model.
     let run_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../skyloc-features/model");
+    let out_nv = dir.path().join("poses-no-views.txt");
+    let r = skyloc(&[
+        "localize",
+        img.to_str().unwrap(),
+        "--map",
+        map.to_str().unwrap(),
+        "--no-icp",
+        "--no-views",
+        "-o",
+        out_nv.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let out2 = dir.path().join("poses-run.txt");
     let r = skyloc(&[
         "localize",
@@ -496,7 +510,11 @@ fn localize_writes_poses_and_a_report_and_names_a_bad_map() {
         out2.to_str().unwrap(),
     ]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    assert_eq!(std::fs::read_to_string(&out2).unwrap(), text);
+    assert!(String::from_utf8_lossy(&r.stderr).contains("--features-run without --views"));
+    assert_eq!(
+        std::fs::read_to_string(&out2).unwrap(),
+        std::fs::read_to_string(&out_nv).unwrap()
+    );
     let report2: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out2.with_extension("json")).unwrap())
             .unwrap();

@@ -17,6 +17,20 @@ pub struct Crs {
 }
 
 impl Crs {
+    /// Whether `self` and `other` are the same CRS: by EPSG code when both
+    /// have one, else by WKT text up to white space; `None` when it cannot
+    /// be told (e.g. one has only a code, the other only WKT).
+    pub fn same_as(&self, other: &Crs) -> Option<bool> {
+        if let (Some(x), Some(y)) = (self.epsg, other.epsg) {
+            return Some(x == y);
+        }
+        if let (Some(x), Some(y)) = (&self.wkt, &other.wkt) {
+            let norm = |s: &str| s.split_whitespace().collect::<String>();
+            return Some(norm(x) == norm(y));
+        }
+        None
+    }
+
     /// A CRS known only by its EPSG code.
     pub fn from_epsg(code: u32) -> Self {
         Self {

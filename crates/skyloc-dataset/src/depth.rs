@@ -136,7 +136,8 @@ pub struct SplatParams {
     pub extent: SplatExtent,
     /// Neighbourhood average.
     pub kernel: SplatKernel,
-    /// Softening `eps` of the weights (pixel units squared, > 0).
+    /// Softening `eps` of the weights (pixel units squared, > 0, within
+    /// f32's normal range: the box splat computes its weights in f32).
     pub weight_eps: f64,
     /// Stored quantity.
     pub value: SplatValue,
@@ -413,9 +414,10 @@ pub fn splat(points: &[[f64; 3]], params: &SplatParams) -> Result<DepthMap> {
     let half = params.kernel.half();
     reference::check_grid(w, h, half)?;
     let eps = params.weight_eps;
-    if !(eps.is_finite() && eps > 0.0) {
+    // The box splat computes its weights in f32.
+    if !(eps.is_finite() && eps >= f64::from(f32::MIN_POSITIVE) && eps <= f64::from(f32::MAX)) {
         return Err(Error::params(format!(
-            "splat: weight_eps {eps} must be positive"
+            "splat: weight_eps {eps} must be positive, within f32's normal range"
         )));
     }
     let finite = |p: &[f64; 3]| p.iter().all(|v| v.is_finite());

@@ -151,7 +151,7 @@ pub const DEFAULT_CLDP_WEIGHT: f64 = 0.5;
 /// second term of the training loss: `loss = InfoNCE + weight * CLDP`, with
 /// CLDP on the batch's drone and tile descriptors together (`[2B, D]`, so
 /// that a frame and its tile tend to share a prototype), prototypes
-/// re-clustered every step (seeded by the run seed and the step) and capped
+/// re-clustered every step (seeded by the run seed's stream for the step) and capped
 /// at the batch's `2B` descriptors.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -202,6 +202,24 @@ impl CldpTerm {
                 name: "cldp.prototypes",
                 reason: format!("{} prototypes; need at least 2", self.prototypes),
             });
+        }
+        if !(self.temperature.is_finite() && self.temperature > 0.0) {
+            return Err(Error::Param {
+                name: "cldp.temperature",
+                reason: format!("{} must be finite and > 0", self.temperature),
+            });
+        }
+        for (name, v) in [
+            ("cldp.margin", self.margin),
+            ("cldp.prototype_weight", self.prototype_weight),
+            ("cldp.instance_weight", self.instance_weight),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(Error::Param {
+                    name,
+                    reason: format!("{v} must be finite and >= 0"),
+                });
+            }
         }
         Ok(())
     }
@@ -629,14 +647,26 @@ pub fn evaluate_model(
 /// The deploy model of a run folder and the input side of its
 /// `config.json`.
 pub fn load_run_model(run_dir: &Path, opts: &InferOptions) -> Result<(Model, usize)> {
+    let (model, size, _) = load_run_model_bytes(run_dir, opts)?;
+    Ok((model, size))
+}
+
+/// [`load_run_model`], with the ONNX bytes the model was loaded from (one
+/// read, so that a digest of them describes the loaded model).
+pub fn load_run_model_bytes(
+    run_dir: &Path,
+    opts: &InferOptions,
+) -> Result<(Model, usize, Vec<u8>)> {
     let config_path = run_dir.join(CONFIG_FILE);
     let text = std::fs::read_to_string(&config_path).map_err(|e| Error::io(&config_path, e))?;
     let params: TrainFeaturesParams = serde_json::from_str(&text).map_err(|e| Error::Param {
         name: "features run",
         reason: format!("{}: {e}", config_path.display()),
     })?;
-    let model = Model::load(&run_dir.join(DEPLOY_ONNX), opts)?;
-    Ok((model, params.size))
+    let path = run_dir.join(DEPLOY_ONNX);
+    let bytes = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
+    let model = Model::from_bytes(&bytes, &path.display().to_string(), opts)?;
+    Ok((model, params.size, bytes))
 }
 
 fn remove_log_scale(mut g: Graph) -> Graph {
@@ -786,8 +816,13 @@ fn run(
         let mut loss = weighted_info_nce(&d, &t, iou.as_ref(), theta, &info).map_err(nn)?;
         let mut extra = Vec::new();
         if let Some(term) = &params.cldp
-            && let Some((weighted, value)) =
-                term.loss(&d, &t, params.train.seed ^ step).map_err(nn)?
+            && let Some((weighted, value)) = term
+                .loss(
+                    &d,
+                    &t,
+                    SplitMix64::stream(params.train.seed, step).next_u64(),
+                )
+                .map_err(nn)?
         {
             extra.push(("cldp".to_owned(), value));
             loss = (loss + weighted).map_err(skyloc_nn::Error::train)?;
@@ -1192,6 +1227,22 @@ mod tests {
         assert!(
             CldpTerm {
                 prototypes: 1,
+                ..CldpTerm::default()
+            }
+            .validate()
+            .is_err()
+        );
+        assert!(
+            CldpTerm {
+                temperature: 0.0,
+                ..CldpTerm::default()
+            }
+            .validate()
+            .is_err()
+        );
+        assert!(
+            CldpTerm {
+                margin: f64::NAN,
                 ..CldpTerm::default()
             }
             .validate()

@@ -344,7 +344,7 @@ impl ViewIndex {
             return Err(Error::input(
                 origin,
                 format!(
-                    "the views were embedded with EffiVGG {} at {} px, the pipeline uses {digest} at {size} px: rebuild them with `skyloc train views`",
+                    "the views were embedded with EffiVGG {} at {} px, the pipeline uses {digest} at {size} px: rebuild them with `skyloc train views` (with the same `--features-run`)",
                     self.meta.features_model, self.meta.input_size
                 ),
             ));

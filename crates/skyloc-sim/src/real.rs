@@ -301,8 +301,9 @@ enum Elevation {
     Flat(f64),
 }
 
-/// The `percentile`-th percentile (0-100, nearest rank) of the finite
-/// samples of `rasters`; `None` when there is none.
+/// The `percentile`-th percentile (0-100) of the finite samples of
+/// `rasters`: the sample of rank `round(percentile / 100 * (n - 1))` in
+/// ascending order (numpy's `method="nearest"`); `None` when there is none.
 fn percentile_of(rasters: &[(PathBuf, Raster<f32>)], percentile: f64) -> Option<f64> {
     let mut v: Vec<f32> = rasters
         .iter()
@@ -311,9 +312,9 @@ fn percentile_of(rasters: &[(PathBuf, Raster<f32>)], percentile: f64) -> Option<
     if v.is_empty() {
         return None;
     }
-    v.sort_unstable_by(f32::total_cmp);
-    let rank = (percentile / 100.0 * (v.len() - 1) as f64).round() as usize;
-    v.get(rank.min(v.len() - 1)).map(|z| f64::from(*z))
+    let rank = ((percentile / 100.0 * (v.len() - 1) as f64).round() as usize).min(v.len() - 1);
+    let (_, z, _) = v.select_nth_unstable_by(rank, f32::total_cmp);
+    Some(f64::from(*z))
 }
 
 /// A scene from an ortho and an elevation source (see the module
@@ -324,19 +325,6 @@ pub struct RealScene {
     ortho: Mosaic<u8>,
     elevation: Elevation,
     mpu: f64,
-}
-
-/// Whether two declared CRSs are the same: EPSG codes when both have one,
-/// else the WKT text up to white space; `None` when it cannot be told.
-fn same_crs(a: &Crs, b: &Crs) -> Option<bool> {
-    if let (Some(x), Some(y)) = (a.epsg, b.epsg) {
-        return Some(x == y);
-    }
-    if let (Some(x), Some(y)) = (&a.wkt, &b.wkt) {
-        let norm = |s: &str| s.split_whitespace().collect::<String>();
-        return Some(norm(x) == norm(y));
-    }
-    None
 }
 
 /// Declared CRS of an input (empty CRSs count as undeclared).
@@ -563,7 +551,7 @@ impl RealScene {
             match &crs {
                 None => crs = Some((c.clone(), path.to_path_buf())),
                 Some((first, fpath)) => {
-                    if same_crs(first, c) != Some(true) {
+                    if first.same_as(c) != Some(true) {
                         return Err(Error::Scene(format!(
                             "CRS mismatch: {} declares {first}, {} declares {c}",
                             fpath.display(),

@@ -511,9 +511,11 @@ fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
     })
 }
 
+/// Whether two CRSs are known to differ (EPSG codes, else WKT text; see
+/// [`skyloc_core::crs::Crs::same_as`]); undeclared or undecidable: no.
 fn crs_differ(a: Option<&skyloc_core::crs::Crs>, b: Option<&skyloc_core::crs::Crs>) -> bool {
-    match (a.and_then(|c| c.epsg), b.and_then(|c| c.epsg)) {
-        (Some(x), Some(y)) => x != y,
+    match (a, b) {
+        (Some(x), Some(y)) => x.same_as(y) == Some(false),
         _ => false,
     }
 }
@@ -628,8 +630,13 @@ pub fn work(
                 return Err(Error::input(
                     input.path(rel),
                     format!(
-                        "the DSM's CRS {crs:?} differs from the flight's {:?}",
-                        input.flight.crs
+                        "the DSM's CRS {} differs from the flight's {}",
+                        crs.map_or_else(|| "-".to_owned(), ToString::to_string),
+                        input
+                            .flight
+                            .crs
+                            .as_ref()
+                            .map_or_else(|| "-".to_owned(), ToString::to_string)
                     ),
                 ));
             }
