@@ -281,7 +281,7 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
             })),
             "icp": r.icp.as_ref().map(|s| json!({
                 "fitness": s.fitness, "rmse_m": s.rmse_m, "iterations": s.iterations,
-                "points": s.points, "correction_m": s.correction_m, "accepted": s.accepted, "seconds": s.seconds,
+                "points": s.points, "correction_m": s.correction_m, "accepted": s.accepted, "stop": s.stop, "seconds": s.seconds,
                 "yaw_offset_deg": s.yaw_offset_deg, "hypotheses": s.hypotheses,
             })),
             "ms_without_icp": r.ms_without_icp,

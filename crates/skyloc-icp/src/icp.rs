@@ -229,6 +229,17 @@ pub enum StopReason {
 }
 
 impl StopReason {
+    /// A stable snake_case name (for reports).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::TransformIncrement => "transform_increment",
+            Self::RelativeChange => "relative_change",
+            Self::MaxIterations => "max_iterations",
+            Self::TooFewCorrespondences => "too_few_correspondences",
+            Self::Degenerate => "degenerate",
+        }
+    }
+
     /// True for the reasons that mean convergence.
     pub fn is_converged(&self) -> bool {
         matches!(self, Self::TransformIncrement | Self::RelativeChange)

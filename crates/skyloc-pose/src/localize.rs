@@ -395,6 +395,10 @@ pub struct IcpSummary {
     /// neither the position along the ground nor the heading), the fitness
     /// is high enough and the correction small enough.
     pub accepted: bool,
+    /// Why the last ICP pass stopped ([`skyloc_icp::StopReason::name`]:
+    /// e.g. `degenerate` over flat ground).
+    #[serde(default)]
+    pub stop: String,
     /// Heading offset of the kept start from the coarse pose, degrees.
     pub yaw_offset_deg: f64,
     /// Starts refined.
@@ -765,6 +769,7 @@ pub fn refine(
         points: src.len(),
         correction_m: correction,
         accepted: iterations > 0 && r.fitness >= p.min_fitness && correction <= p.max_correction_m,
+        stop: r.stop_reason.name().to_owned(),
         yaw_offset_deg: 0.0,
         hypotheses: 1,
         seconds: t0.elapsed().as_secs_f64(),
@@ -877,7 +882,10 @@ mod tests {
             ..IcpRefineParams::default()
         };
         let (_, s) = refine(&start, &depth, &k, &target, &p).unwrap().unwrap();
-        assert!(s.iterations == 0 && !s.accepted, "{s:?}");
+        assert!(
+            s.iterations == 0 && !s.accepted && s.stop == "degenerate",
+            "{s:?}"
+        );
         let p = IcpRefineParams {
             yaw_hypotheses: 4,
             heading_survivors: 2,
