@@ -240,8 +240,10 @@ pub fn run(cmd: TrainCommand) -> anyhow::Result<()> {
             p.night.renders = a.night_renders;
             p.cldp = a.cldp.map(|weight| skyloc_features::train::CldpTerm {
                 weight,
-                prototypes: a.cldp_prototypes,
-                ..Default::default()
+                loss: skyloc_features::loss::CldpParams {
+                    prototypes: a.cldp_prototypes,
+                    ..Default::default()
+                },
             });
             if a.no_attention {
                 p.net.attention_stages = [false; skyloc_features::model::STAGES];

@@ -137,7 +137,8 @@ pub fn weighted_info_nce(
 }
 
 /// CLDP settings.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct CldpParams {
     /// Number of prototypes `K` (2 ..= batch size).
     pub prototypes: usize,
@@ -151,7 +152,9 @@ pub struct CldpParams {
     pub prototype_weight: f64,
     /// Weight of the instance term.
     pub instance_weight: f64,
-    /// Seed of the k-means start.
+    /// Seed of the k-means start (not serialised: a training run derives
+    /// it per step).
+    #[serde(skip)]
     pub seed: u64,
 }
 

@@ -158,61 +158,49 @@ pub const DEFAULT_CLDP_WEIGHT: f64 = 0.5;
 pub struct CldpTerm {
     /// Weight of the CLDP total.
     pub weight: f64,
-    /// Prototypes per step (at most `2B`).
-    pub prototypes: usize,
-    /// Lloyd iterations per step.
-    pub kmeans_iters: usize,
-    /// Margin of the push term (squared distance).
-    pub margin: f64,
-    /// Temperature of the instance term.
-    pub temperature: f64,
-    /// Weight of the prototype term inside CLDP.
-    pub prototype_weight: f64,
-    /// Weight of the instance term inside CLDP.
-    pub instance_weight: f64,
+    /// The loss settings: `prototypes` per step are capped at `2B`, and the
+    /// k-means seed is set on every step.
+    #[serde(flatten)]
+    pub loss: CldpParams,
 }
 
 impl Default for CldpTerm {
     fn default() -> Self {
-        let p = CldpParams::default();
         Self {
             weight: DEFAULT_CLDP_WEIGHT,
-            prototypes: p.prototypes,
-            kmeans_iters: p.kmeans_iters,
-            margin: p.margin,
-            temperature: p.temperature,
-            prototype_weight: p.prototype_weight,
-            instance_weight: p.instance_weight,
+            loss: CldpParams::default(),
         }
     }
 }
 
 impl CldpTerm {
-    /// Errors unless the weight is finite and > 0 and there are at least 2
-    /// prototypes (the loss checks the rest).
+    /// Errors unless the weight is finite and > 0, there are at least 2
+    /// prototypes, the temperature is finite and > 0 and the margin and
+    /// inner weights are finite and >= 0.
     pub fn validate(&self) -> Result<()> {
+        let l = &self.loss;
         if !(self.weight.is_finite() && self.weight > 0.0) {
             return Err(Error::Param {
                 name: "cldp.weight",
                 reason: format!("{} must be finite and > 0", self.weight),
             });
         }
-        if self.prototypes < 2 {
+        if l.prototypes < 2 {
             return Err(Error::Param {
                 name: "cldp.prototypes",
-                reason: format!("{} prototypes; need at least 2", self.prototypes),
+                reason: format!("{} prototypes; need at least 2", l.prototypes),
             });
         }
-        if !(self.temperature.is_finite() && self.temperature > 0.0) {
+        if !(l.temperature.is_finite() && l.temperature > 0.0) {
             return Err(Error::Param {
                 name: "cldp.temperature",
-                reason: format!("{} must be finite and > 0", self.temperature),
+                reason: format!("{} must be finite and > 0", l.temperature),
             });
         }
         for (name, v) in [
-            ("cldp.margin", self.margin),
-            ("cldp.prototype_weight", self.prototype_weight),
-            ("cldp.instance_weight", self.instance_weight),
+            ("cldp.margin", l.margin),
+            ("cldp.prototype_weight", l.prototype_weight),
+            ("cldp.instance_weight", l.instance_weight),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(Error::Param {
@@ -251,13 +239,9 @@ impl CldpTerm {
     /// The loss settings of one step with `features` descriptors.
     fn params(&self, features: usize, seed: u64) -> CldpParams {
         CldpParams {
-            prototypes: self.prototypes.min(features),
-            kmeans_iters: self.kmeans_iters,
-            margin: self.margin,
-            temperature: self.temperature,
-            prototype_weight: self.prototype_weight,
-            instance_weight: self.instance_weight,
+            prototypes: self.loss.prototypes.min(features),
             seed,
+            ..self.loss.clone()
         }
     }
 }
@@ -1197,8 +1181,10 @@ mod tests {
         let (d, t) = (unit(3), unit(3));
         let term = CldpTerm {
             weight: 0.25,
-            prototypes: 50,
-            ..CldpTerm::default()
+            loss: CldpParams {
+                prototypes: 50,
+                ..CldpParams::default()
+            },
         };
         let (weighted, value) = term.loss(&d, &t, 9).unwrap().unwrap();
         // Prototypes capped at the 6 descriptors; the same as cldp() on the
@@ -1226,7 +1212,10 @@ mod tests {
         );
         assert!(
             CldpTerm {
-                prototypes: 1,
+                loss: CldpParams {
+                    prototypes: 1,
+                    ..CldpParams::default()
+                },
                 ..CldpTerm::default()
             }
             .validate()
@@ -1234,7 +1223,10 @@ mod tests {
         );
         assert!(
             CldpTerm {
-                temperature: 0.0,
+                loss: CldpParams {
+                    temperature: 0.0,
+                    ..CldpParams::default()
+                },
                 ..CldpTerm::default()
             }
             .validate()
@@ -1242,13 +1234,25 @@ mod tests {
         );
         assert!(
             CldpTerm {
-                margin: f64::NAN,
+                loss: CldpParams {
+                    margin: f64::NAN,
+                    ..CldpParams::default()
+                },
                 ..CldpTerm::default()
             }
             .validate()
             .is_err()
         );
         assert!(CldpTerm::default().validate().is_ok());
+        // config.json: the loss settings flattened beside the weight, no
+        // seed (set per step); a round trip keeps everything else.
+        let text = serde_json::to_string(&term).unwrap();
+        assert_eq!(
+            text,
+            r#"{"weight":0.25,"prototypes":50,"kmeans_iters":5,"margin":0.5,"temperature":0.1,"prototype_weight":1.0,"instance_weight":1.0}"#
+        );
+        let back: CldpTerm = serde_json::from_str(&text).unwrap();
+        assert_eq!(back, term);
     }
 
     #[test]
