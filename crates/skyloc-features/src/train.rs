@@ -1210,39 +1210,14 @@ mod tests {
             .validate()
             .is_err()
         );
-        assert!(
-            CldpTerm {
-                loss: CldpParams {
-                    prototypes: 1,
-                    ..CldpParams::default()
-                },
-                ..CldpTerm::default()
-            }
-            .validate()
-            .is_err()
-        );
-        assert!(
-            CldpTerm {
-                loss: CldpParams {
-                    temperature: 0.0,
-                    ..CldpParams::default()
-                },
-                ..CldpTerm::default()
-            }
-            .validate()
-            .is_err()
-        );
-        assert!(
-            CldpTerm {
-                loss: CldpParams {
-                    margin: f64::NAN,
-                    ..CldpParams::default()
-                },
-                ..CldpTerm::default()
-            }
-            .validate()
-            .is_err()
-        );
+        let refused = |change: fn(&mut CldpParams)| {
+            let mut t = CldpTerm::default();
+            change(&mut t.loss);
+            t.validate().is_err()
+        };
+        assert!(refused(|l| l.prototypes = 1));
+        assert!(refused(|l| l.temperature = 0.0));
+        assert!(refused(|l| l.margin = f64::NAN));
         assert!(CldpTerm::default().validate().is_ok());
         // config.json: the loss settings flattened beside the weight, no
         // seed (set per step); a round trip keeps everything else.
