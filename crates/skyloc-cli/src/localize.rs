@@ -3,7 +3,9 @@
 //! (`skyloc_pose::localize`). Writes `name qw qx qy qz tx ty tz` lines
 //! (world-to-camera; localised frames only) and a JSON report beside them
 //! (per-frame confidence, reason, best tile, ICP). With a flight folder as
-//! input, its ground truth gives the evaluation table.
+//! input, its ground truth gives the evaluation table. `--plots DIR` adds
+//! the trajectory over the map, the confidence and the errors as pictures
+//! (`localize_plots`).
 
 use std::path::PathBuf;
 
@@ -109,6 +111,12 @@ pub struct LocalizeArgs {
     /// Inference threads (0 = engine default).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
+    /// Also write plots into this folder: the trajectory over the map
+    /// (`trajectory.svg` on `map.png`), the per-frame confidence, and with
+    /// a flight folder's ground truth the position error per frame and
+    /// its CDF (`errors`, `error_cdf`; line plots as SVG and PNG).
+    #[arg(long, value_name = "DIR")]
+    pub plots: Option<PathBuf>,
 }
 
 type FrameFiles = (
@@ -183,6 +191,15 @@ fn map_cloud(args: &LocalizeArgs) -> anyhow::Result<Option<Vec<[f64; 3]>>> {
 
 /// Runs `skyloc localize`.
 pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
+    // Before the work, so a plots folder that cannot be made fails early.
+    if let Some(dir) = &args.plots {
+        std::fs::create_dir_all(dir).map_err(|e| {
+            BadInput(format!(
+                "--plots {}: cannot create the folder: {e}",
+                dir.display()
+            ))
+        })?;
+    }
     let opts = crate::enhance::infer_options(&args.backend, args.threads)?;
     let regressor = match &args.model {
         Some(p) => PoseRegressor::load(p, &opts).map_err(|e| BadInput(e.to_string()))?,
@@ -238,6 +255,7 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
     let mut estimates = Vec::new();
     let mut ms = Vec::new();
     let mut icp_s = Vec::new();
+    let mut confidence = Vec::new();
     let n = input.frames.len();
     for (i, (name, image, depth, k, prior)) in input.frames.iter().enumerate() {
         let img = read_rgb(image).map_err(|e| BadInput(e.to_string()))?;
@@ -286,6 +304,7 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
             })),
             "ms_without_icp": r.ms_without_icp,
         }));
+        confidence.push(r.confidence);
         estimates.push(r.pose);
         if (i + 1) % 25 == 0 || i + 1 == n {
             eprintln!("localised {}/{n}", i + 1);
@@ -305,9 +324,10 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
         },
         "frames_detail": report,
     });
+    let method = method_name(&args, views.is_some());
     if let Some(gt) = &input.gt {
         let cond = args.variant.clone().unwrap_or_else(|| "day".into());
-        let row = evaluate(&method_name(&args, views.is_some()), &cond, gt, &estimates)?;
+        let row = evaluate(&method, &cond, gt, &estimates)?;
         println!("{}", markdown(std::slice::from_ref(&row)));
         summary["evaluation"] = serde_json::to_value(&row)?;
     }
@@ -325,6 +345,19 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
         mean(&ms),
         json_path.display()
     );
+    if let Some(dir) = &args.plots {
+        let files = crate::localize_plots::write(
+            dir,
+            &args.map,
+            &crate::localize_plots::RunPlots {
+                label: &method,
+                estimates: &estimates,
+                confidence: &confidence,
+                gt: input.gt.as_deref(),
+            },
+        )?;
+        println!("plots: {} in {}", files.join(", "), dir.display());
+    }
     Ok(())
 }
 

@@ -9,6 +9,7 @@ mod enhance;
 mod eval;
 mod generate;
 mod localize;
+mod localize_plots;
 mod register;
 mod report;
 #[cfg(feature = "rerun")]

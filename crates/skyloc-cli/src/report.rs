@@ -59,7 +59,7 @@ const CELL_PX: u32 = 160;
 /// Cell of the enhancement grid (4:3, as the frames).
 const FRAME_CELL_PX: [u32; 2] = [240, 180];
 /// Longest side of the map picture under the trajectories, pixels.
-const MAP_PX: f64 = 1024.0;
+pub(crate) const MAP_PX: f64 = 1024.0;
 /// Frames shown night / enhanced / day.
 const ENHANCE_EXAMPLES: usize = 4;
 /// SDM is a fraction in [0, 1]; MMGEO prints it in percent.
@@ -877,7 +877,7 @@ fn localisation_section(
     )?;
     out.doc.figures(vec![f]);
     // Trajectories over the map.
-    let background = map_picture(args, tiles, out)?;
+    let background = map_picture(&args.map, tiles, &out.dir.join(FIGURES))?;
     let centre_loc = |p: &Pose| {
         let c = p.camera_center();
         tiles.loc_from_map([c[0], c[1]])
@@ -1032,12 +1032,12 @@ fn finite_stats(v: &[f64]) -> (f64, f64) {
 /// The tiles of `zoom` (meeting `extent` when given) with their loc
 /// rectangles.
 fn placed_tiles(
-    args: &ReportArgs,
+    map: &Path,
     tiles: &TileIndex,
     zoom: u32,
     extent: Option<[f64; 4]>,
 ) -> anyhow::Result<Vec<PlacedTile>> {
-    let dir = args.map.join(skyloc_features::data::SATELLITE_DIR);
+    let dir = map.join(skyloc_features::data::SATELLITE_DIR);
     let mut placed = Vec::new();
     for t in tiles.tiles.iter().filter(|t| t.zoom == zoom) {
         let a = tiles.loc_from_map(t.bounds[0]);
@@ -1148,7 +1148,7 @@ fn icp_picture(
         cx + side / 2.0,
         cy + side / 2.0,
     ];
-    let placed = placed_tiles(args, tiles, zoom, Some(ext))?;
+    let placed = placed_tiles(&args.map, tiles, zoom, Some(ext))?;
     if placed.is_empty() {
         return Ok(None);
     }
@@ -1196,21 +1196,24 @@ fn icp_picture(
 
 /// The map picture under the trajectories: the coarsest zoom's tiles
 /// stitched, in the loc frame (`figures/map.png`).
-fn map_picture(
-    args: &ReportArgs,
+/// The map picture under trajectory plots: the coarsest tiles of the map
+/// dataset `map` as one mosaic (longest side [`MAP_PX`]), written to
+/// `dir/map.png`; `None` for a map without tiles.
+pub(crate) fn map_picture(
+    map: &Path,
     tiles: &TileIndex,
-    out: &Out,
+    dir: &Path,
 ) -> anyhow::Result<Option<Background>> {
     let Some(zoom) = tiles.tiles.iter().map(|t| t.zoom).min() else {
         return Ok(None);
     };
-    let placed = placed_tiles(args, tiles, zoom, None)?;
+    let placed = placed_tiles(map, tiles, zoom, None)?;
     let Some(span) = figures::union_extent(placed.iter().map(|p| p.bounds)) else {
         return Ok(None);
     };
     let longest = (span[2] - span[0]).max(span[3] - span[1]);
     let (img, bounds) = figures::mosaic(&placed, MAP_PX / longest)?;
-    figures::write_png(&img, &out.dir.join(FIGURES).join("map.png"))?;
+    figures::write_png(&img, &dir.join("map.png"))?;
     Ok(Some(Background {
         href: "map.png".into(),
         bounds,

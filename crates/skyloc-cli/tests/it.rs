@@ -456,6 +456,7 @@ fn localize_writes_poses_and_a_report_and_names_a_bad_map() {
     .save(&img)
     .unwrap();
     let out = dir.path().join("poses.txt");
+    let plots = dir.path().join("plots");
     let r = skyloc(&[
         "localize",
         img.to_str().unwrap(),
@@ -464,8 +465,21 @@ fn localize_writes_poses_and_a_report_and_names_a_bad_map() {
         "--no-icp",
         "-o",
         out.to_str().unwrap(),
+        "--plots",
+        plots.to_str().unwrap(),
     ]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    // Plain images have no ground truth: the trajectory (one estimate over
+    // the map) and the confidence, no error plots.
+    let track = std::fs::read_to_string(plots.join("trajectory.svg")).unwrap();
+    assert!(
+        track.contains("map.png") && track.contains("estimate"),
+        "{track}"
+    );
+    assert!(!track.contains("ground truth"), "{track}");
+    assert!(plots.join("map.png").exists());
+    assert!(plots.join("confidence.png").exists());
+    assert!(!plots.join("errors.svg").exists());
     let text = std::fs::read_to_string(&out).unwrap();
     let fields: Vec<&str> = text.split_whitespace().collect();
     assert_eq!(fields.len(), 8, "{text}");
@@ -563,6 +577,27 @@ fn localize_writes_poses_and_a_report_and_names_a_bad_map() {
             .unwrap()
             .contains("depth")
     );
+    // A plots folder that cannot be made (a file is in the way): exit 2
+    // before any work, naming the folder.
+    let blocked = img.join("plots");
+    let r = skyloc(&[
+        "localize",
+        img.to_str().unwrap(),
+        "--map",
+        map.to_str().unwrap(),
+        "--no-icp",
+        "-o",
+        dir.path().join("unwritten.txt").to_str().unwrap(),
+        "--plots",
+        blocked.to_str().unwrap(),
+    ]);
+    assert_eq!(r.status.code(), Some(2));
+    let err = String::from_utf8(r.stderr).unwrap();
+    assert!(
+        err.contains("--plots") && !err.contains("panicked"),
+        "{err}"
+    );
+    assert!(!dir.path().join("unwritten.txt").exists());
     // A map folder without tiles.json: exit 2, naming the file.
     std::fs::remove_file(map.join("tiles.json")).unwrap();
     let r = skyloc(&[
@@ -626,6 +661,7 @@ fn report_of_a_small_flight_has_tables_figures_and_is_deterministic() {
         "96",
     ]);
     skyloc_ok(&["dataset", "build", &flight, "-o", &ds, "--quiet"]);
+    let plots = p("plots");
     skyloc_ok(&[
         "localize",
         &flight,
@@ -635,7 +671,24 @@ fn report_of_a_small_flight_has_tables_figures_and_is_deterministic() {
         &flight,
         "-o",
         &poses,
+        "--plots",
+        &plots,
     ]);
+    // With the flight's ground truth: error segments in the trajectory and
+    // the error plots.
+    let track = std::fs::read_to_string(dir.path().join("plots/trajectory.svg")).unwrap();
+    assert!(track.contains("ground truth") && track.contains("estimate"));
+    assert!(track.contains("#ffff00"), "no error segments: {track}");
+    for f in [
+        "errors.svg",
+        "errors.png",
+        "error_cdf.svg",
+        "confidence.svg",
+    ] {
+        assert!(dir.path().join("plots").join(f).exists(), "{f}");
+    }
+    let cdf = std::fs::read_to_string(dir.path().join("plots/error_cdf.svg")).unwrap();
+    assert!(cdf.contains("Position error CDF"), "{cdf}");
     let night = dir.path().join("flight").join("variants").join("night");
     let enh = p("enh");
     skyloc_ok(&["enhance", night.to_str().unwrap(), "-o", &enh]);
