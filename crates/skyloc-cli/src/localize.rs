@@ -7,11 +7,12 @@
 //! the trajectory over the map, the confidence and the errors as pictures
 //! (`localize_plots`).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use clap::Args;
 use serde_json::json;
 use skyloc_core::flight::{Flight, PoseRecord};
+use skyloc_core::pose::{Pose, Quat};
 use skyloc_enhance::{EnhanceParams, Enhancer};
 use skyloc_pose::data::{load_flight, read_rgb};
 use skyloc_pose::eval::{evaluate, markdown};
@@ -20,12 +21,14 @@ use skyloc_pose::localize::{
     dsm_cloud,
 };
 use skyloc_pose::regress::PoseRegressor;
+
+use crate::localize_resume::{Checkpoint, Done};
 use skyloc_pose::views::ViewIndex;
 
 use crate::BadInput;
 
 /// Arguments of `skyloc localize`.
-#[derive(Debug, Args)]
+#[derive(Debug, Clone, Args)]
 pub struct LocalizeArgs {
     /// A flight folder (flight.json: images, depth, intrinsics, ground
     /// truth) or images / folders of images.
@@ -250,62 +253,49 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
         map: &map,
         views: views.as_ref(),
     };
+    let n = input.frames.len();
+    let names: Vec<String> = input.frames.iter().map(|f| f.0.clone()).collect();
+    let key = run_key(&args, &input, &retrieval.bytes)?;
+    let (mut checkpoint, resumed) = Checkpoint::open(&args.out, &key, &names)?;
+    if resumed > 0 {
+        eprintln!(
+            "resuming: {resumed} of {n} frames already localised ({})",
+            crate::localize_resume::path_of(&args.out).display()
+        );
+    }
     let mut lines = String::new();
     let mut report = Vec::new();
     let mut estimates = Vec::new();
     let mut ms = Vec::new();
     let mut icp_s = Vec::new();
     let mut confidence = Vec::new();
-    let n = input.frames.len();
     for (i, (name, image, depth, k, prior)) in input.frames.iter().enumerate() {
-        let img = read_rgb(image).map_err(|e| BadInput(e.to_string()))?;
-        let depth = match depth {
-            Some(d) if !args.no_icp => {
-                Some(skyloc_core::raster::read_f32(d).map_err(|e| BadInput(e.to_string()))?)
+        let done = match checkpoint.done.get(i).cloned().flatten() {
+            Some(d) => d,
+            None => {
+                let d = localize_frame(&loc, &args, name, image, depth.as_deref(), *k, *prior)?;
+                checkpoint.push(i, name, d.clone())?;
+                d
             }
-            _ => None,
         };
-        let r = loc.localize(&FrameInput {
-            name: name.clone(),
-            image: img,
-            depth,
-            intrinsics: *k,
-            prior: *prior,
-        })?;
-        ms.push(r.ms_without_icp);
-        if let Some(s) = &r.icp {
-            icp_s.push(s.seconds);
+        // Fresh and resumed frames are read back the same way, so a resumed
+        // run writes what an uninterrupted one does.
+        let e = &done.entry;
+        ms.push(e["ms_without_icp"].as_f64().unwrap_or(f64::NAN));
+        if let Some(s) = e["icp"]["seconds"].as_f64() {
+            icp_s.push(s);
         }
-        if let Some(p) = &r.pose {
-            let q = p.rotation.to_array();
-            let t = p.translation;
-            lines.push_str(&format!(
-                "{name} {} {} {} {} {} {} {}\n",
-                q[0], q[1], q[2], q[3], t[0], t[1], t[2]
-            ));
+        confidence.push(e["confidence"].as_f64().unwrap_or(f64::NAN));
+        estimates.push(exact_pose(&e["pose"]).map_err(|err| {
+            anyhow::anyhow!(
+                "{}: frame {name}: {err}",
+                crate::localize_resume::path_of(&args.out).display()
+            )
+        })?);
+        if let Some(l) = &done.line {
+            lines.push_str(l);
         }
-        report.push(json!({
-            "name": r.name,
-            "localised": r.pose.is_some(),
-            "reason": r.reason,
-            "confidence": r.confidence,
-            "enhanced": r.enhanced,
-            "tile": r.tile.as_ref().map(|t| t.0.clone()),
-            "tile_score": r.tile.as_ref().map(|t| t.1),
-            "pose": r.pose.as_ref().map(PoseRecord::from_pose),
-            "coarse": r.coarse.as_ref().map(PoseRecord::from_pose),
-            "view": r.view.as_ref().map(|v| json!({
-                "best": v.best, "score": v.score, "support": v.support, "center": v.center,
-            })),
-            "icp": r.icp.as_ref().map(|s| json!({
-                "fitness": s.fitness, "rmse_m": s.rmse_m, "iterations": s.iterations,
-                "points": s.points, "correction_m": s.correction_m, "accepted": s.accepted, "stop": s.stop, "seconds": s.seconds,
-                "yaw_offset_deg": s.yaw_offset_deg, "hypotheses": s.hypotheses,
-            })),
-            "ms_without_icp": r.ms_without_icp,
-        }));
-        confidence.push(r.confidence);
-        estimates.push(r.pose);
+        report.push(done.entry);
         if (i + 1) % 25 == 0 || i + 1 == n {
             eprintln!("localised {}/{n}", i + 1);
         }
@@ -333,6 +323,7 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
     }
     let json_path = args.out.with_extension("json");
     skyloc_core::fsutil::write_bytes_atomic(&json_path, &serde_json::to_vec_pretty(&summary)?)?;
+    checkpoint.finish()?;
     let icp_note = if icp_s.is_empty() {
         String::new()
     } else {
@@ -359,6 +350,115 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
         println!("plots: {} in {}", files.join(", "), dir.display());
     }
     Ok(())
+}
+
+/// Localises one frame: its pose-file line and report entry.
+fn localize_frame(
+    loc: &Localizer<'_>,
+    args: &LocalizeArgs,
+    name: &str,
+    image: &Path,
+    depth: Option<&Path>,
+    k: Option<skyloc_core::camera::Intrinsics>,
+    prior: Option<Pose>,
+) -> anyhow::Result<Done> {
+    let img = read_rgb(image).map_err(|e| BadInput(e.to_string()))?;
+    let depth = match depth {
+        Some(d) if !args.no_icp => {
+            Some(skyloc_core::raster::read_f32(d).map_err(|e| BadInput(e.to_string()))?)
+        }
+        _ => None,
+    };
+    let r = loc.localize(&FrameInput {
+        name: name.to_owned(),
+        image: img,
+        depth,
+        intrinsics: k,
+        prior,
+    })?;
+    let line = r.pose.as_ref().map(|p| {
+        let q = p.rotation.to_array();
+        let t = p.translation;
+        format!(
+            "{name} {} {} {} {} {} {} {}\n",
+            q[0], q[1], q[2], q[3], t[0], t[1], t[2]
+        )
+    });
+    let entry = json!({
+        "name": r.name,
+        "localised": r.pose.is_some(),
+        "reason": r.reason,
+        "confidence": r.confidence,
+        "enhanced": r.enhanced,
+        "tile": r.tile.as_ref().map(|t| t.0.clone()),
+        "tile_score": r.tile.as_ref().map(|t| t.1),
+        "pose": r.pose.as_ref().map(PoseRecord::from_pose),
+        "coarse": r.coarse.as_ref().map(PoseRecord::from_pose),
+        "view": r.view.as_ref().map(|v| json!({
+            "best": v.best, "score": v.score, "support": v.support, "center": v.center,
+        })),
+        "icp": r.icp.as_ref().map(|s| json!({
+            "fitness": s.fitness, "rmse_m": s.rmse_m, "iterations": s.iterations,
+            "points": s.points, "correction_m": s.correction_m, "accepted": s.accepted, "stop": s.stop, "seconds": s.seconds,
+            "yaw_offset_deg": s.yaw_offset_deg, "hypotheses": s.hypotheses,
+        })),
+        "ms_without_icp": r.ms_without_icp,
+    });
+    Ok(Done { line, entry })
+}
+
+/// The pose of a report entry's `pose` record (null: not localised), bit
+/// for bit as written.
+fn exact_pose(v: &serde_json::Value) -> anyhow::Result<Option<Pose>> {
+    if v.is_null() {
+        return Ok(None);
+    }
+    let r: PoseRecord = serde_json::from_value(v.clone())?;
+    let [w, x, y, z] = r.q_wxyz;
+    Ok(Some(Pose::new(Quat::from_unit_exact(w, x, y, z)?, r.t)))
+}
+
+/// The blake3 hex digest of a file's bytes, `-` when it cannot be read.
+fn file_digest(path: &Path) -> String {
+    std::fs::read(path).map_or_else(|_| "-".into(), |b| skyloc_pose::views::model_digest(&b))
+}
+
+/// What a checkpoint must match to be resumed: the skyloc version, every
+/// setting (not the output paths), the models' and views' bytes, the map's
+/// tile index and the frame list. DSM files count by path.
+fn run_key(args: &LocalizeArgs, input: &Input, retrieval_bytes: &[u8]) -> anyhow::Result<String> {
+    let mut settings = args.clone();
+    settings.out = PathBuf::new();
+    settings.plots = None;
+    let mut key = format!(
+        "skyloc {}\n{settings:?}\nretrieval {}\n",
+        env!("CARGO_PKG_VERSION"),
+        skyloc_pose::views::model_digest(retrieval_bytes)
+    );
+    if let Some(m) = &args.model {
+        key.push_str(&format!("model {}\n", file_digest(m)));
+    }
+    let views_dir = args.views.clone().or_else(|| {
+        args.model
+            .as_ref()
+            .and_then(|m| m.parent().map(Path::to_path_buf))
+    });
+    if let Some(d) = views_dir {
+        for f in [
+            skyloc_pose::views::VIEWS_JSON,
+            skyloc_pose::views::VIEWS_NPY,
+        ] {
+            key.push_str(&format!("{f} {}\n", file_digest(&d.join(f))));
+        }
+    }
+    key.push_str(&format!(
+        "tiles {}\n",
+        file_digest(&args.map.join(skyloc_features::data::TILES_JSON))
+    ));
+    for (name, image, depth, _, _) in &input.frames {
+        key.push_str(&format!("{name} {} {depth:?}\n", image.display()));
+    }
+    Ok(skyloc_pose::views::model_digest(key.as_bytes()))
 }
 
 fn icp_params(args: &LocalizeArgs) -> anyhow::Result<skyloc_pose::localize::IcpRefineParams> {

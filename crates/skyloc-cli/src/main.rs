@@ -10,6 +10,7 @@ mod eval;
 mod generate;
 mod localize;
 mod localize_plots;
+mod localize_resume;
 mod register;
 mod report;
 #[cfg(feature = "rerun")]

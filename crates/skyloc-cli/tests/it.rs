@@ -689,6 +689,57 @@ fn report_of_a_small_flight_has_tables_figures_and_is_deterministic() {
     }
     let cdf = std::fs::read_to_string(dir.path().join("plots/error_cdf.svg")).unwrap();
     assert!(cdf.contains("Position error CDF"), "{cdf}");
+    // Resume: a run that stops at a broken image leaves its checkpoint and
+    // no output; once the image is mended, the rerun skips the finished
+    // frames and writes the same poses and evaluation as the uninterrupted
+    // run above (same settings, another output path).
+    let frame3 = dir.path().join("flight/images/frame_000003.png");
+    let good = std::fs::read(&frame3).unwrap();
+    std::fs::write(&frame3, b"\x89PNG broken").unwrap();
+    let poses2 = p("poses2.txt");
+    let localize2 = || {
+        skyloc(&[
+            "localize",
+            &flight,
+            "--map",
+            &ds,
+            "--dsm-from",
+            &flight,
+            "-o",
+            &poses2,
+        ])
+    };
+    let r = localize2();
+    assert_eq!(r.status.code(), Some(2));
+    let checkpoint = dir.path().join("poses2.txt.partial.jsonl");
+    assert_eq!(
+        std::fs::read_to_string(&checkpoint)
+            .unwrap()
+            .lines()
+            .count(),
+        4,
+        "header + frames 0-2"
+    );
+    assert!(!Path::new(&poses2).exists());
+    std::fs::write(&frame3, good).unwrap();
+    let r = localize2();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert!(
+        String::from_utf8_lossy(&r.stderr).contains("resuming: 3 of 8"),
+        "{}",
+        String::from_utf8_lossy(&r.stderr)
+    );
+    assert!(!checkpoint.exists());
+    assert_eq!(
+        std::fs::read(&poses2).unwrap(),
+        std::fs::read(&poses).unwrap()
+    );
+    let eval = |f: &str| -> serde_json::Value {
+        serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(f).unwrap()).unwrap()
+            ["evaluation"]
+            .clone()
+    };
+    assert_eq!(eval(&p("poses2.json")), eval(&p("poses.json")));
     let night = dir.path().join("flight").join("variants").join("night");
     let enh = p("enh");
     skyloc_ok(&["enhance", night.to_str().unwrap(), "-o", &enh]);

@@ -193,6 +193,10 @@ pub struct Quat {
     z: f64,
 }
 
+/// Largest deviation of the norm from 1 that [`Quat::from_unit_exact`]
+/// accepts (a few ulps of rounding from a normalisation).
+pub const UNIT_EXACT_TOLERANCE: f64 = 1e-12;
+
 impl Default for Quat {
     fn default() -> Self {
         Self::IDENTITY
@@ -225,6 +229,24 @@ impl Quat {
             )));
         }
         Ok(Self::canonical(w / n, x / n, y / n, z / n))
+    }
+
+    /// A stored unit quaternion kept bit for bit: unlike [`Quat::new`] it
+    /// is not renormalised (which can change the last bits), so a
+    /// quaternion written with [`Quat::to_array`] and read back is the same
+    /// value. The sign is made canonical.
+    ///
+    /// Errors with [`Error::InvalidArgument`] when a component is not
+    /// finite or the norm differs from 1 by more than
+    /// [`UNIT_EXACT_TOLERANCE`].
+    pub fn from_unit_exact(w: f64, x: f64, y: f64, z: f64) -> Result<Self> {
+        let n = (w * w + x * x + y * y + z * z).sqrt();
+        if !n.is_finite() || (n - 1.0).abs() > UNIT_EXACT_TOLERANCE {
+            return Err(Error::invalid(format!(
+                "quaternion ({w}, {x}, {y}, {z}) is not unit (norm {n}, tolerance {UNIT_EXACT_TOLERANCE})"
+            )));
+        }
+        Ok(Self::canonical(w, x, y, z))
     }
 
     /// Normalise (norm assumed finite and nonzero) and fix the sign.
@@ -1309,6 +1331,31 @@ mod tests {
         assert!(Quat::new(0.0, 0.0, 0.0, 0.0).is_err());
         assert!(Quat::new(f64::NAN, 1.0, 0.0, 0.0).is_err());
         assert!(Quat::new(f64::INFINITY, 1.0, 0.0, 0.0).is_err());
+    }
+
+    proptest! {
+        #![proptest_config(cfg(256))]
+        /// A quaternion read back with `from_unit_exact` is the same value
+        /// bit for bit, through JSON too (serde_json writes f64s that parse
+        /// back exactly); `new` need not be.
+        #[test]
+        fn from_unit_exact_round_trips_bit_for_bit(q in arb_quat()) {
+            let a = q.to_array();
+            let json = serde_json::to_string(&a).unwrap();
+            let b: [f64; 4] = serde_json::from_str(&json).unwrap();
+            let r = Quat::from_unit_exact(b[0], b[1], b[2], b[3]).unwrap();
+            prop_assert_eq!(r.to_array().map(f64::to_bits), a.map(f64::to_bits));
+        }
+    }
+
+    #[test]
+    fn from_unit_exact_refuses_non_unit_and_fixes_the_sign() {
+        assert!(Quat::from_unit_exact(0.5, 0.5, 0.5, 0.5).is_ok());
+        assert!(Quat::from_unit_exact(1.0 + 1e-9, 0.0, 0.0, 0.0).is_err());
+        assert!(Quat::from_unit_exact(2.0, 0.0, 0.0, 0.0).is_err());
+        assert!(Quat::from_unit_exact(f64::NAN, 0.0, 0.0, 0.0).is_err());
+        let q = Quat::from_unit_exact(-0.6, 0.0, 0.0, 0.8).unwrap();
+        assert_eq!(q.to_array(), [0.6, 0.0, 0.0, -0.8]);
     }
 
     #[test]

@@ -1,0 +1,195 @@
+//! Resuming `skyloc localize`: every finished frame is appended to a
+//! checkpoint beside the output, `<out>.partial.jsonl`, and a run with the
+//! same key (the settings, models, map index and frame list) skips the
+//! frames it holds. The final pose file and report are written atomically
+//! at the end, then the checkpoint is removed, so an interrupted run leaves
+//! no half-written output and a resumed run writes the same bytes as an
+//! uninterrupted one.
+//!
+//! Format: the first line is `{"skyloc_localize_checkpoint": 1, "key":
+//! "<hex>"}`, then one line per frame, `{"index": i, "name": ..., "line":
+//! <pose-file line or null>, "entry": <the report's frame entry>}`. A torn
+//! last line (the run was killed mid-write) is dropped.
+
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context as _;
+use serde_json::{Value, json};
+
+/// Format version of the checkpoint.
+const CHECKPOINT_VERSION: u64 = 1;
+/// Header field naming the format.
+const HEADER_FIELD: &str = "skyloc_localize_checkpoint";
+
+/// One finished frame.
+#[derive(Debug, Clone)]
+pub(crate) struct Done {
+    /// The frame's line of the pose file (none when not localised).
+    pub line: Option<String>,
+    /// The frame's entry of the report's `frames_detail`.
+    pub entry: Value,
+}
+
+/// An open checkpoint.
+pub(crate) struct Checkpoint {
+    path: PathBuf,
+    file: std::fs::File,
+    /// Finished frames by index.
+    pub done: Vec<Option<Done>>,
+}
+
+/// The checkpoint path of the output `out`.
+pub(crate) fn path_of(out: &Path) -> PathBuf {
+    let mut name = out.file_name().unwrap_or_default().to_os_string();
+    name.push(".partial.jsonl");
+    out.with_file_name(name)
+}
+
+/// The frames a checkpoint holds for `key`, or `None` when it is absent,
+/// of another key or unreadable. A line that does not parse ends the read
+/// (a torn last write).
+fn read(path: &Path, key: &str, names: &[String]) -> Option<Vec<Option<Done>>> {
+    let text = std::fs::read_to_string(path).ok()?;
+    let mut lines = text.lines();
+    let header: Value = serde_json::from_str(lines.next()?).ok()?;
+    if header[HEADER_FIELD].as_u64() != Some(CHECKPOINT_VERSION)
+        || header["key"].as_str() != Some(key)
+    {
+        return None;
+    }
+    let mut done = vec![None; names.len()];
+    for l in lines {
+        let Ok(v) = serde_json::from_str::<Value>(l) else {
+            break;
+        };
+        let (Some(i), Some(name)) = (v["index"].as_u64(), v["name"].as_str()) else {
+            break;
+        };
+        let i = i as usize;
+        if names.get(i).map(String::as_str) != Some(name) {
+            break;
+        }
+        done[i] = Some(Done {
+            line: v["line"].as_str().map(str::to_owned),
+            entry: v["entry"].clone(),
+        });
+    }
+    Some(done)
+}
+
+impl Checkpoint {
+    /// Opens the checkpoint of `out` for `key` and the frames `names`:
+    /// resumes a matching one (rewritten without a torn tail), else starts
+    /// a new one. Returns it and how many frames it already holds.
+    pub(crate) fn open(out: &Path, key: &str, names: &[String]) -> anyhow::Result<(Self, usize)> {
+        let path = path_of(out);
+        let done = match read(&path, key, names) {
+            Some(d) => d,
+            None => {
+                if path.exists() {
+                    eprintln!(
+                        "{}: a checkpoint of other settings, inputs or models: starting over",
+                        path.display()
+                    );
+                }
+                vec![None; names.len()]
+            }
+        };
+        let mut text =
+            serde_json::to_string(&json!({HEADER_FIELD: CHECKPOINT_VERSION, "key": key}))?;
+        text.push('\n');
+        for (i, d) in done.iter().enumerate() {
+            if let Some(d) = d {
+                text.push_str(&serde_json::to_string(&record(i, &names[i], d))?);
+                text.push('\n');
+            }
+        }
+        skyloc_core::fsutil::write_bytes_atomic(&path, text.as_bytes())?;
+        let file = std::fs::OpenOptions::new()
+            .append(true)
+            .open(&path)
+            .with_context(|| format!("opening {}", path.display()))?;
+        let resumed = done.iter().filter(|d| d.is_some()).count();
+        Ok((Self { path, file, done }, resumed))
+    }
+
+    /// Appends a finished frame.
+    pub(crate) fn push(&mut self, index: usize, name: &str, done: Done) -> anyhow::Result<()> {
+        let mut line = serde_json::to_string(&record(index, name, &done))?;
+        line.push('\n');
+        self.file
+            .write_all(line.as_bytes())
+            .and_then(|()| self.file.flush())
+            .with_context(|| format!("writing {}", self.path.display()))?;
+        if let Some(slot) = self.done.get_mut(index) {
+            *slot = Some(done);
+        }
+        Ok(())
+    }
+
+    /// Removes the checkpoint (the outputs are written).
+    pub(crate) fn finish(self) -> anyhow::Result<()> {
+        drop(self.file);
+        std::fs::remove_file(&self.path)
+            .with_context(|| format!("removing {}", self.path.display()))
+    }
+}
+
+fn record(index: usize, name: &str, d: &Done) -> Value {
+    json!({"index": index, "name": name, "line": d.line, "entry": d.entry})
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn names() -> Vec<String> {
+        ["a", "b", "c"].map(String::from).to_vec()
+    }
+
+    fn done(i: usize) -> Done {
+        Done {
+            line: Some(format!("f{i} 1 0 0 0 0 0 0")),
+            entry: json!({"name": format!("f{i}"), "confidence": 0.1 * i as f64}),
+        }
+    }
+
+    #[test]
+    fn resumes_the_same_key_drops_a_torn_line_and_restarts_on_another_key() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("poses.txt");
+        let (mut c, resumed) = Checkpoint::open(&out, "k1", &names()).unwrap();
+        assert_eq!(resumed, 0);
+        c.push(0, "a", done(0)).unwrap();
+        c.push(2, "c", done(2)).unwrap();
+        drop(c);
+        // A torn write after the two frames.
+        let p = path_of(&out);
+        let mut f = std::fs::OpenOptions::new().append(true).open(&p).unwrap();
+        f.write_all(b"{\"index\": 1, \"na").unwrap();
+        drop(f);
+        let (c, resumed) = Checkpoint::open(&out, "k1", &names()).unwrap();
+        assert_eq!(resumed, 2);
+        assert!(c.done[1].is_none());
+        assert_eq!(c.done[2].as_ref().unwrap().entry, done(2).entry);
+        assert_eq!(c.done[0].as_ref().unwrap().line, done(0).line);
+        drop(c);
+        // The torn tail is gone from the file.
+        let text = std::fs::read_to_string(&p).unwrap();
+        assert_eq!(text.lines().count(), 3, "{text}");
+        // Another key, or another frame list, starts over.
+        let (c, resumed) = Checkpoint::open(&out, "k2", &names()).unwrap();
+        assert_eq!(resumed, 0);
+        drop(c);
+        let (c, _) = Checkpoint::open(&out, "k2", &names()).unwrap();
+        let mut c = c;
+        c.push(1, "b", done(1)).unwrap();
+        drop(c);
+        let other: Vec<String> = ["a", "x", "c"].map(String::from).to_vec();
+        let (c, resumed) = Checkpoint::open(&out, "k2", &other).unwrap();
+        assert_eq!(resumed, 0);
+        c.finish().unwrap();
+        assert!(!p.exists());
+    }
+}
