@@ -165,13 +165,13 @@ pub(crate) fn write(dir: &Path, map: &Path, run: &RunPlots<'_>) -> anyhow::Resul
     files.push("trajectory.svg".to_owned());
     // Confidence by frame.
     let confidence = LinePlot {
-        title: format!("Confidence: {}", run.label),
+        title: "Confidence per frame".into(),
         x_label: "frame".into(),
         y_label: "confidence".into(),
         y_range: Some([0.0, 1.0]),
         steps: false,
         series: vec![Series {
-            name: "localised frames".into(),
+            name: "localised".into(),
             points: run
                 .estimates
                 .iter()
@@ -191,13 +191,13 @@ pub(crate) fn write(dir: &Path, map: &Path, run: &RunPlots<'_>) -> anyhow::Resul
             .map(|e| e.position_m)
             .collect();
         let per_frame = LinePlot {
-            title: format!("Position error: {}", run.label),
+            title: "Position error per frame".into(),
             x_label: "frame".into(),
             y_label: "position error (m)".into(),
             y_range: None,
             steps: false,
             series: vec![Series {
-                name: "localised frames".into(),
+                name: "localised".into(),
                 points: errors
                     .iter()
                     .enumerate()
@@ -211,7 +211,7 @@ pub(crate) fn write(dir: &Path, map: &Path, run: &RunPlots<'_>) -> anyhow::Resul
             .map(|v| v.max(f64::MIN_POSITIVE).log10())
             .collect();
         let cdf = LinePlot {
-            title: format!("Position error CDF: {}", run.label),
+            title: "Position error CDF".into(),
             x_label: "log10 position error (0 = 1 m, 1 = 10 m, 2 = 100 m)".into(),
             y_label: "frames (%)".into(),
             y_range: Some([0.0, 100.0]),

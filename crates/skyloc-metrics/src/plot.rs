@@ -205,7 +205,7 @@ impl LinePlot {
         );
         c.text(
             &self.y_label,
-            20.0,
+            RASTER_Y_LABEL_X,
             MARGIN_TOP + f.ph / 2.0,
             text,
             Anchor::Middle,
@@ -349,6 +349,14 @@ pub struct RgbRaster {
 
 /// Glyph cell of the bitmap font, pixels at scale 1.
 const GLYPH_PX: f64 = 8.0;
+/// Advance of a raster character as a share of the font size: the SVG's
+/// sans-serif averages about 0.6 em per character, so raster text takes
+/// about the room the SVG layout leaves it (a full em per character
+/// overran the tick margin and the legend).
+const GLYPH_ADVANCE_EM: f64 = 0.6;
+/// Where the raster's vertical y label sits, SVG units from the left: clear
+/// of tick labels of up to 6 characters.
+const RASTER_Y_LABEL_X: f64 = 10.0;
 /// Grid colour.
 const GRID_RGB: [u8; 3] = [0xdd, 0xdd, 0xdd];
 /// Text and frame colour.
@@ -469,7 +477,9 @@ impl Canvas {
     /// Text with its baseline at `y` (plot units), glyphs `size` plot units
     /// tall; `vertical` turns it 90 degrees counter-clockwise about (x, y).
     fn text(&mut self, s: &str, x: f64, y: f64, size: f64, anchor: Anchor, vertical: bool) {
-        let k = (size * self.scale / GLYPH_PX).round().max(1.0) as usize;
+        let k = (GLYPH_ADVANCE_EM * size * self.scale / GLYPH_PX)
+            .round()
+            .max(1.0) as usize;
         let adv = GLYPH_PX as usize * k;
         let n = s.chars().count();
         let width = (n * adv) as f64;
