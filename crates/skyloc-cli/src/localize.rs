@@ -194,7 +194,16 @@ fn map_cloud(args: &LocalizeArgs) -> anyhow::Result<Option<Vec<[f64; 3]>>> {
 
 /// Runs `skyloc localize`.
 pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
-    // Before the work, so a plots folder that cannot be made fails early.
+    // Before the work, so a folder that cannot be made fails early.
+    if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(|e| {
+            BadInput(format!(
+                "-o {}: cannot create the folder {}: {e}",
+                args.out.display(),
+                parent.display()
+            ))
+        })?;
+    }
     if let Some(dir) = &args.plots {
         std::fs::create_dir_all(dir).map_err(|e| {
             BadInput(format!(

@@ -499,7 +499,8 @@ fn localize_writes_poses_and_a_report_and_names_a_bad_map() {
     // holds the shipped model's descriptors), so the poses are those of
     // --no-views with the shipped model.
     let run_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../skyloc-features/model");
-    let out_nv = dir.path().join("poses-no-views.txt");
+    // A new folder for the output is made.
+    let out_nv = dir.path().join("new/poses-no-views.txt");
     let r = skyloc(&[
         "localize",
         img.to_str().unwrap(),
