@@ -130,13 +130,20 @@ pub fn write_report(dir: &Path, report: &Report) -> anyhow::Result<()> {
     json.push('\n');
     skyloc_core::fsutil::write_bytes_atomic(&dir.join("report.json"), json.as_bytes())?;
     for (stem, plot) in &report.plots {
-        let svg = dir.join(format!("{stem}.svg"));
-        skyloc_core::fsutil::write_bytes_atomic(&svg, plot.to_svg().as_bytes())?;
-        let raster = plot.to_rgb(PNG_SCALE);
-        let img = image::RgbImage::from_raw(raster.width, raster.height, raster.pixels)
-            .context("plot raster size")?;
-        skyloc_report::figures::write_png(&img, &dir.join(format!("{stem}.png")))?;
+        write_line_plot(dir, stem, plot)?;
     }
+    Ok(())
+}
+
+/// Writes a line plot as `{stem}.svg` and `{stem}.png` (at [`PNG_SCALE`]
+/// times the SVG size) into `dir`, atomically file by file.
+pub(crate) fn write_line_plot(dir: &Path, stem: &str, plot: &LinePlot) -> anyhow::Result<()> {
+    let svg = dir.join(format!("{stem}.svg"));
+    skyloc_core::fsutil::write_bytes_atomic(&svg, plot.to_svg().as_bytes())?;
+    let raster = plot.to_rgb(PNG_SCALE);
+    let img = image::RgbImage::from_raw(raster.width, raster.height, raster.pixels)
+        .context("plot raster size")?;
+    skyloc_report::figures::write_png(&img, &dir.join(format!("{stem}.png")))?;
     Ok(())
 }
 

@@ -25,9 +25,6 @@ use skyloc_metrics::pose::pose_errors_indexed;
 use skyloc_report::figures::{self, PlacedTile};
 use skyloc_report::track::{Background, Track, TrackPlot};
 
-/// PNG plots are drawn at this multiple of the SVG size.
-const PNG_SCALE: u32 = 2;
-
 /// One run's results, aligned by frame.
 pub(crate) struct RunPlots<'a> {
     /// Legend / title label of the run (its method).
@@ -106,16 +103,6 @@ fn map_background(map: &Path, dir: &Path) -> anyhow::Result<(Option<Background>,
     ))
 }
 
-/// Writes a line plot as `{stem}.svg` and `{stem}.png` into `dir`.
-fn write_line_plot(dir: &Path, stem: &str, plot: &LinePlot) -> anyhow::Result<()> {
-    write_bytes_atomic(&dir.join(format!("{stem}.svg")), plot.to_svg().as_bytes())?;
-    let raster = plot.to_rgb(PNG_SCALE);
-    let img = image::RgbImage::from_raw(raster.width, raster.height, raster.pixels)
-        .context("plot raster size")?;
-    skyloc_report::figures::write_png(&img, &dir.join(format!("{stem}.png")))?;
-    Ok(())
-}
-
 /// Writes the plots of `run` into `dir` (created), with the map dataset
 /// `map` (tiles.json, satellite/) under the trajectory; returns the files
 /// written, in order.
@@ -182,7 +169,7 @@ pub(crate) fn write(dir: &Path, map: &Path, run: &RunPlots<'_>) -> anyhow::Resul
                 .collect(),
         }],
     };
-    write_line_plot(dir, "confidence", &confidence)?;
+    crate::eval::write_line_plot(dir, "confidence", &confidence)?;
     files.extend(["confidence.svg", "confidence.png"].map(String::from));
     // Errors against the ground truth.
     if let Some(gt) = run.gt {
@@ -205,7 +192,7 @@ pub(crate) fn write(dir: &Path, map: &Path, run: &RunPlots<'_>) -> anyhow::Resul
                     .collect(),
             }],
         };
-        write_line_plot(dir, "errors", &per_frame)?;
+        crate::eval::write_line_plot(dir, "errors", &per_frame)?;
         let log: Vec<f64> = errors
             .iter()
             .map(|v| v.max(f64::MIN_POSITIVE).log10())
@@ -221,7 +208,7 @@ pub(crate) fn write(dir: &Path, map: &Path, run: &RunPlots<'_>) -> anyhow::Resul
                 points: cdf_points(&log, gt.len()),
             }],
         };
-        write_line_plot(dir, "error_cdf", &cdf)?;
+        crate::eval::write_line_plot(dir, "error_cdf", &cdf)?;
         files.extend(
             ["errors.svg", "errors.png", "error_cdf.svg", "error_cdf.png"].map(String::from),
         );
