@@ -9,6 +9,7 @@
 
 use std::path::{Path, PathBuf};
 
+use anyhow::Context as _;
 use clap::Args;
 use serde_json::json;
 use skyloc_core::flight::{Flight, PoseRecord};
@@ -264,8 +265,23 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
     };
     let n = input.frames.len();
     let names: Vec<String> = input.frames.iter().map(|f| f.0.clone()).collect();
-    let key = run_key(&args, &input, &retrieval.bytes)?;
-    let (mut checkpoint, resumed) = Checkpoint::open(&args.out, &key, &names)?;
+    let key = run_key(&args, &retrieval.bytes, &map, cloud.as_deref())?;
+    let frame_keys: Vec<String> = input
+        .frames
+        .iter()
+        .map(|(_, image, depth, _, _)| frame_key(image, depth.as_deref()))
+        .collect();
+    let (mut checkpoint, _) = Checkpoint::open(&args.out, &key, &names)?;
+    let reusable = |i: usize, c: &Checkpoint| {
+        c.done
+            .get(i)
+            .cloned()
+            .flatten()
+            .filter(|d| d.frame_key == frame_keys[i])
+    };
+    let resumed = (0..n)
+        .filter(|&i| reusable(i, &checkpoint).is_some())
+        .count();
     if resumed > 0 {
         eprintln!(
             "resuming: {resumed} of {n} frames already localised ({})",
@@ -279,10 +295,14 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
     let mut icp_s = Vec::new();
     let mut confidence = Vec::new();
     for (i, (name, image, depth, k, prior)) in input.frames.iter().enumerate() {
-        let done = match checkpoint.done.get(i).cloned().flatten() {
+        let done = match reusable(i, &checkpoint) {
             Some(d) => d,
             None => {
-                let d = localize_frame(&loc, &args, name, image, depth.as_deref(), *k, *prior)?;
+                let mut d = localize_frame(&loc, &args, name, image, depth.as_deref(), *k, *prior)?;
+                d.frame_key.clone_from(&frame_keys[i]);
+                // Read back before it is kept, so a checkpointed pose always reads.
+                exact_pose(&d.entry["pose"])
+                    .with_context(|| format!("frame {name}: the localised pose"))?;
                 checkpoint.push(i, name, d.clone())?;
                 d
             }
@@ -296,10 +316,10 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
         }
         confidence.push(e["confidence"].as_f64().unwrap_or(f64::NAN));
         estimates.push(exact_pose(&e["pose"]).map_err(|err| {
-            anyhow::anyhow!(
-                "{}: frame {name}: {err}",
+            BadInput(format!(
+                "{}: frame {name}: {err} (delete the checkpoint to start over)",
                 crate::localize_resume::path_of(&args.out).display()
-            )
+            ))
         })?);
         if let Some(l) = &done.line {
             lines.push_str(l);
@@ -309,7 +329,6 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
             eprintln!("localised {}/{n}", i + 1);
         }
     }
-    skyloc_core::fsutil::write_bytes_atomic(&args.out, lines.as_bytes())?;
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
     let mut summary = json!({
         "frames": n,
@@ -330,21 +349,9 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
         println!("{}", markdown(std::slice::from_ref(&row)));
         summary["evaluation"] = serde_json::to_value(&row)?;
     }
-    let json_path = args.out.with_extension("json");
-    skyloc_core::fsutil::write_bytes_atomic(&json_path, &serde_json::to_vec_pretty(&summary)?)?;
-    checkpoint.finish()?;
-    let icp_note = if icp_s.is_empty() {
-        String::new()
-    } else {
-        format!(", ICP {:.3} s/frame", mean(&icp_s))
-    };
-    println!(
-        "wrote {} ({} of {n} frames localised; {:.1} ms/frame without ICP{icp_note}) and {}",
-        args.out.display(),
-        estimates.iter().filter(|e| e.is_some()).count(),
-        mean(&ms),
-        json_path.display()
-    );
+    // Everything that can fail before the outputs: the evaluation above,
+    // then the plots; the checkpoint goes last, so a failure on the way
+    // keeps the finished frames for a rerun.
     if let Some(dir) = &args.plots {
         let files = crate::localize_plots::write(
             dir,
@@ -358,6 +365,23 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
         )?;
         println!("plots: {} in {}", files.join(", "), dir.display());
     }
+    let json_path = args.out.with_extension("json");
+    let json_bytes = serde_json::to_vec_pretty(&summary)?;
+    skyloc_core::fsutil::write_bytes_atomic(&args.out, lines.as_bytes())?;
+    skyloc_core::fsutil::write_bytes_atomic(&json_path, &json_bytes)?;
+    checkpoint.finish()?;
+    let icp_note = if icp_s.is_empty() {
+        String::new()
+    } else {
+        format!(", ICP {:.3} s/frame", mean(&icp_s))
+    };
+    println!(
+        "wrote {} ({} of {n} frames localised; {:.1} ms/frame without ICP{icp_note}) and {}",
+        args.out.display(),
+        estimates.iter().filter(|e| e.is_some()).count(),
+        mean(&ms),
+        json_path.display()
+    );
     Ok(())
 }
 
@@ -413,7 +437,11 @@ fn localize_frame(
         })),
         "ms_without_icp": r.ms_without_icp,
     });
-    Ok(Done { line, entry })
+    Ok(Done {
+        frame_key: String::new(),
+        line,
+        entry,
+    })
 }
 
 /// The pose of a report entry's `pose` record (null: not localised), bit
@@ -432,20 +460,41 @@ fn file_digest(path: &Path) -> String {
     std::fs::read(path).map_or_else(|_| "-".into(), |b| skyloc_pose::views::model_digest(&b))
 }
 
+/// The little-endian bytes of `f64`s or `f32`s, for digests.
+fn f64_bytes(v: impl Iterator<Item = f64>) -> Vec<u8> {
+    v.flat_map(f64::to_le_bytes).collect()
+}
+
 /// What a checkpoint must match to be resumed: the skyloc version, every
-/// setting (not the output paths), the models' and views' bytes, the map's
-/// tile index and the frame list. DSM files count by path.
-fn run_key(args: &LocalizeArgs, input: &Input, retrieval_bytes: &[u8]) -> anyhow::Result<String> {
+/// setting (not the output paths), the bytes of every model in use (shipped
+/// or given), of the views and of the flight file, the map's tile
+/// descriptors (so its tile images and the EffiVGG) and its ICP cloud (so
+/// the DSM contents). Each frame's image and depth are checked per frame
+/// ([`frame_key`]), so mending one broken image keeps the others.
+fn run_key(
+    args: &LocalizeArgs,
+    retrieval_bytes: &[u8],
+    map: &MapIndex,
+    cloud: Option<&[[f64; 3]]>,
+) -> anyhow::Result<String> {
+    let digest = skyloc_pose::views::model_digest;
     let mut settings = args.clone();
     settings.out = PathBuf::new();
     settings.plots = None;
     let mut key = format!(
-        "skyloc {}\n{settings:?}\nretrieval {}\n",
+        "skyloc {}\n{settings:?}\nretrieval {}\nenhancer {}\n",
         env!("CARGO_PKG_VERSION"),
-        skyloc_pose::views::model_digest(retrieval_bytes)
+        digest(retrieval_bytes),
+        digest(skyloc_enhance::enhance::BUILTIN_MODEL),
     );
-    if let Some(m) = &args.model {
-        key.push_str(&format!("model {}\n", file_digest(m)));
+    match &args.model {
+        Some(m) => key.push_str(&format!("model {}\n", file_digest(m))),
+        None => key.push_str(&format!(
+            "model {}\nviews {} {}\n",
+            digest(skyloc_pose::builtin::MODEL),
+            digest(skyloc_pose::builtin::VIEWS_JSON),
+            digest(skyloc_pose::builtin::VIEWS_NPY)
+        )),
     }
     let views_dir = args.views.clone().or_else(|| {
         args.model
@@ -460,14 +509,32 @@ fn run_key(args: &LocalizeArgs, input: &Input, retrieval_bytes: &[u8]) -> anyhow
             key.push_str(&format!("{f} {}\n", file_digest(&d.join(f))));
         }
     }
-    key.push_str(&format!(
-        "tiles {}\n",
-        file_digest(&args.map.join(skyloc_features::data::TILES_JSON))
-    ));
-    for (name, image, depth, _, _) in &input.frames {
-        key.push_str(&format!("{name} {} {depth:?}\n", image.display()));
+    if let [one] = args.inputs.as_slice() {
+        key.push_str(&format!(
+            "flight {}\n",
+            file_digest(&one.join("flight.json"))
+        ));
     }
-    Ok(skyloc_pose::views::model_digest(key.as_bytes()))
+    key.push_str(&format!(
+        "tiles {} descriptors {}\n",
+        file_digest(&args.map.join(skyloc_features::data::TILES_JSON)),
+        digest(&f64_bytes(
+            map.descriptors.data.iter().map(|&v| f64::from(v))
+        ))
+    ));
+    if let Some(c) = cloud {
+        key.push_str(&format!(
+            "cloud {}\n",
+            digest(&f64_bytes(c.iter().flatten().copied()))
+        ));
+    }
+    Ok(digest(key.as_bytes()))
+}
+
+/// The digest of one frame's inputs: its image and depth bytes.
+fn frame_key(image: &Path, depth: Option<&Path>) -> String {
+    let d = depth.map_or_else(|| "-".into(), file_digest);
+    skyloc_pose::views::model_digest(format!("{} {d}", file_digest(image)).as_bytes())
 }
 
 fn icp_params(args: &LocalizeArgs) -> anyhow::Result<skyloc_pose::localize::IcpRefineParams> {

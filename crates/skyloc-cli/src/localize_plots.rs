@@ -195,7 +195,7 @@ pub(crate) fn write(dir: &Path, map: &Path, run: &RunPlots<'_>) -> anyhow::Resul
         crate::eval::write_line_plot(dir, "errors", &per_frame)?;
         let log: Vec<f64> = errors
             .iter()
-            .map(|v| v.max(f64::MIN_POSITIVE).log10())
+            .map(|v| v.max(crate::report::ERROR_FLOOR_M).log10())
             .collect();
         let cdf = LinePlot {
             title: "Position error CDF".into(),

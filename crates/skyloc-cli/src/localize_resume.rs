@@ -3,11 +3,13 @@
 //! same key (the settings, models, map index and frame list) skips the
 //! frames it holds. The final pose file and report are written atomically
 //! at the end, then the checkpoint is removed, so an interrupted run leaves
-//! no half-written output and a resumed run writes the same bytes as an
-//! uninterrupted one.
+//! no half-written output, and a resumed run writes the same poses and
+//! evaluation as an uninterrupted one (the timings in the report are those
+//! of the run that localised each frame).
 //!
 //! Format: the first line is `{"skyloc_localize_checkpoint": 1, "key":
-//! "<hex>"}`, then one line per frame, `{"index": i, "name": ..., "line":
+//! "<hex>"}`, then one line per frame, `{"index": i, "name": ...,
+//! "frame_key": "<hex of the frame's image and depth bytes>", "line":
 //! <pose-file line or null>, "entry": <the report's frame entry>}`. A torn
 //! last line (the run was killed mid-write) is dropped.
 
@@ -25,6 +27,9 @@ const HEADER_FIELD: &str = "skyloc_localize_checkpoint";
 /// One finished frame.
 #[derive(Debug, Clone)]
 pub(crate) struct Done {
+    /// Digest of the frame's inputs (image and depth bytes): a resumed run
+    /// reuses the frame only when they are unchanged.
+    pub frame_key: String,
     /// The frame's line of the pose file (none when not localised).
     pub line: Option<String>,
     /// The frame's entry of the report's `frames_detail`.
@@ -71,6 +76,7 @@ fn read(path: &Path, key: &str, names: &[String]) -> Option<Vec<Option<Done>>> {
             break;
         }
         done[i] = Some(Done {
+            frame_key: v["frame_key"].as_str().unwrap_or_default().to_owned(),
             line: v["line"].as_str().map(str::to_owned),
             entry: v["entry"].clone(),
         });
@@ -81,7 +87,8 @@ fn read(path: &Path, key: &str, names: &[String]) -> Option<Vec<Option<Done>>> {
 impl Checkpoint {
     /// Opens the checkpoint of `out` for `key` and the frames `names`:
     /// resumes a matching one (rewritten without a torn tail), else starts
-    /// a new one. Returns it and how many frames it already holds.
+    /// a new one. Returns it and how many frames it already holds (each is
+    /// reused only when its `frame_key` still matches).
     pub(crate) fn open(out: &Path, key: &str, names: &[String]) -> anyhow::Result<(Self, usize)> {
         let path = path_of(out);
         let done = match read(&path, key, names) {
@@ -137,7 +144,7 @@ impl Checkpoint {
 }
 
 fn record(index: usize, name: &str, d: &Done) -> Value {
-    json!({"index": index, "name": name, "line": d.line, "entry": d.entry})
+    json!({"index": index, "name": name, "frame_key": d.frame_key, "line": d.line, "entry": d.entry})
 }
 
 #[cfg(test)]
@@ -150,6 +157,7 @@ mod tests {
 
     fn done(i: usize) -> Done {
         Done {
+            frame_key: format!("k{i}"),
             line: Some(format!("f{i} 1 0 0 0 0 0 0")),
             entry: json!({"name": format!("f{i}"), "confidence": 0.1 * i as f64}),
         }
@@ -174,6 +182,7 @@ mod tests {
         assert!(c.done[1].is_none());
         assert_eq!(c.done[2].as_ref().unwrap().entry, done(2).entry);
         assert_eq!(c.done[0].as_ref().unwrap().line, done(0).line);
+        assert_eq!(c.done[0].as_ref().unwrap().frame_key, "k0");
         drop(c);
         // The torn tail is gone from the file.
         let text = std::fs::read_to_string(&p).unwrap();

@@ -64,6 +64,9 @@ pub(crate) const MAP_PX: f64 = 1024.0;
 const ENHANCE_EXAMPLES: usize = 4;
 /// SDM is a fraction in [0, 1]; MMGEO prints it in percent.
 const SDM_PERCENT: f64 = 100.0;
+/// Position errors below this are drawn at it in the log10 CDFs (1 mm):
+/// an exact estimate would otherwise stretch the axis to -308.
+pub(crate) const ERROR_FLOOR_M: f64 = 1e-3;
 /// Largest value of an 8-bit channel (PSNR / SSIM peak).
 const PEAK_8BIT: f64 = 255.0;
 
@@ -861,7 +864,7 @@ fn localisation_section(
             .map(|r| {
                 let e: Vec<f64> = position_errors(&gt, &r.fine)
                     .iter()
-                    .map(|v| v.max(f64::MIN_POSITIVE).log10())
+                    .map(|v| v.max(ERROR_FLOOR_M).log10())
                     .collect();
                 Series {
                     name: short_label(&r.row),
@@ -984,9 +987,8 @@ fn icp_section(ctx: &Ctx<'_>, runs: &[Run], gt: &[Pose], out: &mut Out) -> anyho
         ]);
         js.push(json!({"run": r.label, "icp_ran": r.icp_ran, "accepted": r.icp_accepted,
             "rmse_before_m": sb.0, "median_before_m": sb.1, "rmse_after_m": sa.0, "median_after_m": sa.1}));
-        let log = |v: &[f64]| -> Vec<f64> {
-            v.iter().map(|x| x.max(f64::MIN_POSITIVE).log10()).collect()
-        };
+        let log =
+            |v: &[f64]| -> Vec<f64> { v.iter().map(|x| x.max(ERROR_FLOOR_M).log10()).collect() };
         series.push(Series {
             name: format!("{} before", short_label(&r.row)),
             points: cdf_points(&log(&before), gt.len()),

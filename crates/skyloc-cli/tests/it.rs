@@ -722,11 +722,23 @@ fn report_of_a_small_flight_has_tables_figures_and_is_deterministic() {
         "header + frames 0-2"
     );
     assert!(!Path::new(&poses2).exists());
+    // A finished frame whose image changed is localised again (frame 0
+    // gets frame 1's picture: 2 of the 3 frames are reused).
+    let frame0 = dir.path().join("flight/images/frame_000000.png");
+    let good0 = std::fs::read(&frame0).unwrap();
+    std::fs::copy(dir.path().join("flight/images/frame_000001.png"), &frame0).unwrap();
+    let r = localize2();
+    assert_eq!(r.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(err.contains("resuming: 2 of 8"), "{err}");
+    // Mended: frame 0 again from its own picture, frames 1-2 reused, the
+    // rest localised.
+    std::fs::write(&frame0, good0).unwrap();
     std::fs::write(&frame3, good).unwrap();
     let r = localize2();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     assert!(
-        String::from_utf8_lossy(&r.stderr).contains("resuming: 3 of 8"),
+        String::from_utf8_lossy(&r.stderr).contains("resuming: 2 of 8"),
         "{}",
         String::from_utf8_lossy(&r.stderr)
     );

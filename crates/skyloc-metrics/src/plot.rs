@@ -349,13 +349,15 @@ pub struct RgbRaster {
 
 /// Glyph cell of the bitmap font, pixels at scale 1.
 const GLYPH_PX: f64 = 8.0;
-/// Advance of a raster character as a share of the font size: the SVG's
-/// sans-serif averages about 0.6 em per character, so raster text takes
-/// about the room the SVG layout leaves it (a full em per character
-/// overran the tick margin and the legend).
-const GLYPH_ADVANCE_EM: f64 = 0.6;
+/// Size of a raster character (the square 8x8 glyph, so its advance too)
+/// as a share of the font size, before rounding to a whole multiple of the
+/// glyph's pixels: the SVG's sans-serif averages about 0.6 em per
+/// character, so raster text takes about the room the SVG layout leaves it
+/// (a full em per character overran the tick margin and the legend).
+const GLYPH_SIZE_EM: f64 = 0.6;
 /// Where the raster's vertical y label sits, SVG units from the left: clear
-/// of tick labels of up to 6 characters.
+/// of tick labels of up to 6 characters at scale 2 (a 7-character label,
+/// e.g. `-1234.5`, touches it).
 const RASTER_Y_LABEL_X: f64 = 10.0;
 /// Grid colour.
 const GRID_RGB: [u8; 3] = [0xdd, 0xdd, 0xdd];
@@ -477,7 +479,7 @@ impl Canvas {
     /// Text with its baseline at `y` (plot units), glyphs `size` plot units
     /// tall; `vertical` turns it 90 degrees counter-clockwise about (x, y).
     fn text(&mut self, s: &str, x: f64, y: f64, size: f64, anchor: Anchor, vertical: bool) {
-        let k = (GLYPH_ADVANCE_EM * size * self.scale / GLYPH_PX)
+        let k = (GLYPH_SIZE_EM * size * self.scale / GLYPH_PX)
             .round()
             .max(1.0) as usize;
         let adv = GLYPH_PX as usize * k;
