@@ -9,8 +9,13 @@
 //! shipped `enhance.onnx` byte for byte (release build 15 min, training
 //! 201 s); `cargo xtask train features` rebuilt the shipped `effivgg.onnx`
 //! byte for byte (about 16 min: simulation, dataset build, 588 s of
-//! training). Pose takes about an hour, plus 7 min for the rendered-view
-//! database (12,800 frames rendered, then embedded).
+//! training). `cargo xtask train pose` (2026-12-21, about 40 min on the
+//! shared VM: 1,276 s of training, then 12,800 views rendered and
+//! embedded) rebuilt the shipped `views.npy` and `views.json` byte for
+//! byte, but not `pose.onnx`: the shipped one was trained on 2026-12-15
+//! (commit 1b252cf) and the current code trains another model from the
+//! step-25 loss on (4.7578 against 4.7645). The current code is
+//! deterministic: two runs agree bit for bit in their logged losses.
 
 use std::path::{Path, PathBuf};
 
@@ -226,7 +231,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
             if same_bytes(&new, &shipped)? {
                 "yes"
             } else {
-                "no (see the run's metrics.json)"
+                "no (the run's metrics are in its folder: metrics.json, or report.json for pose)"
             }
         );
     }
