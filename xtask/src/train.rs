@@ -15,7 +15,8 @@
 //! byte, but not `pose.onnx`: the shipped one was trained on 2026-12-15
 //! (commit 1b252cf) and the current code trains another model from the
 //! step-25 loss on (4.7578 against 4.7645). The current code is
-//! deterministic: two runs agree bit for bit in their logged losses.
+//! deterministic as far as checked: two runs log the same losses bit for
+//! bit over the first 50 steps.
 
 use std::path::{Path, PathBuf};
 
