@@ -23,7 +23,7 @@ use skyloc_dataset::tiles::TileIndex;
 use skyloc_metrics::plot::{LinePlot, Series, cdf_points};
 use skyloc_metrics::pose::pose_errors_indexed;
 use skyloc_report::figures::{self, PlacedTile};
-use skyloc_report::track::{Background, Track, TrackPlot};
+use skyloc_report::track::Background;
 
 /// One run's results, aligned by frame.
 pub(crate) struct RunPlots<'a> {
@@ -122,32 +122,8 @@ pub(crate) fn write(dir: &Path, map: &Path, run: &RunPlots<'_>) -> anyhow::Resul
         .iter()
         .map(|p| p.as_ref().map_or([f64::NAN; 2], centre))
         .collect();
-    let estimate = Track {
-        name: "estimate".into(),
-        points: est,
-        line: false,
-    };
-    let (tracks, error_segments) = match run.gt {
-        Some(gt) => (
-            vec![
-                Track {
-                    name: "ground truth".into(),
-                    points: gt.iter().map(centre).collect(),
-                    line: false,
-                },
-                estimate,
-            ],
-            Some((0, 1)),
-        ),
-        None => (vec![estimate], None),
-    };
-    let track = TrackPlot {
-        title: run.label.to_owned(),
-        background,
-        tracks,
-        error_segments,
-        extent: None,
-    };
+    let truth = run.gt.map(|gt| gt.iter().map(centre).collect());
+    let track = crate::report::estimate_track_plot(run.label, background, truth, est);
     write_bytes_atomic(&dir.join("trajectory.svg"), track.to_svg()?.as_bytes())?;
     files.push("trajectory.svg".to_owned());
     // Confidence by frame.

@@ -893,24 +893,7 @@ fn localisation_section(
             .iter()
             .map(|p| p.as_ref().map_or([f64::NAN; 2], centre_loc))
             .collect();
-        let plot = TrackPlot {
-            title: r.label.clone(),
-            background: background.clone(),
-            tracks: vec![
-                Track {
-                    name: "ground truth".into(),
-                    points: truth.clone(),
-                    line: false,
-                },
-                Track {
-                    name: "estimate".into(),
-                    points: est,
-                    line: false,
-                },
-            ],
-            error_segments: Some((0, 1)),
-            extent: None,
-        };
+        let plot = estimate_track_plot(&r.label, background.clone(), Some(truth.clone()), est);
         figs.push(out.svg(
             &format!("track_{i}.svg"),
             &plot.to_svg()?,
@@ -932,6 +915,43 @@ fn localisation_section(
         &gt,
         out,
     )
+}
+
+/// The trajectory plot of one run: its estimated camera centres (NaN for
+/// frames not localised) over `background`, and with `truth` the true
+/// centres (white) joined to the estimates by error segments.
+pub(crate) fn estimate_track_plot(
+    title: &str,
+    background: Option<Background>,
+    truth: Option<Vec<[f64; 2]>>,
+    estimates: Vec<[f64; 2]>,
+) -> TrackPlot {
+    let estimate = Track {
+        name: "estimate".into(),
+        points: estimates,
+        line: false,
+    };
+    let (tracks, error_segments) = match truth {
+        Some(points) => (
+            vec![
+                Track {
+                    name: "ground truth".into(),
+                    points,
+                    line: false,
+                },
+                estimate,
+            ],
+            Some((0, 1)),
+        ),
+        None => (vec![estimate], None),
+    };
+    TrackPlot {
+        title: title.to_owned(),
+        background,
+        tracks,
+        error_segments,
+        extent: None,
+    }
 }
 
 /// A legend-sized name of a run: "full + ICP, night".
