@@ -18,6 +18,9 @@ const MARGIN_RIGHT: f64 = 150.0;
 const MARGIN_TOP: f64 = 36.0;
 /// Bottom margin (room for x tick labels and label).
 const MARGIN_BOTTOM: f64 = 52.0;
+/// Radius of a lone point of a series (between two non-finite points),
+/// SVG units: the stroke width's disc.
+const LONE_POINT_RADIUS: f64 = 1.0;
 /// Number of tick intervals per axis.
 const TICKS: usize = 5;
 /// Series colours, cycled.
@@ -25,12 +28,13 @@ const COLOURS: [&str; 6] = [
     "#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b",
 ];
 
-/// One named series of (x, y) points, drawn as a polyline in x order given.
+/// One named series of (x, y) points, drawn as a polyline in x order given;
+/// a non-finite point breaks the line (a lone point between breaks is a dot).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Series {
     /// Legend label.
     pub name: String,
-    /// Points; non-finite points are skipped.
+    /// Points; non-finite points are not drawn and break the line.
     pub points: Vec<[f64; 2]>,
 }
 
@@ -127,11 +131,21 @@ impl LinePlot {
         }
     }
 
-    /// A series' vertices in plot units (steps expanded, y clamped).
-    fn path(&self, f: &Frame, series: &Series) -> Vec<[f64; 2]> {
-        let mut pts = Vec::new();
+    /// A series' vertices in plot units (steps expanded, y clamped), as
+    /// runs of consecutive finite points: a non-finite point (e.g. a frame
+    /// without an estimate) breaks the line instead of being bridged.
+    fn runs(&self, f: &Frame, series: &Series) -> Vec<Vec<[f64; 2]>> {
+        let mut runs = Vec::new();
+        let mut pts: Vec<[f64; 2]> = Vec::new();
         let mut prev_y: Option<f64> = None;
-        for p in series.points.iter().filter(finite_point) {
+        for p in &series.points {
+            if !finite_point(&p) {
+                if !pts.is_empty() {
+                    runs.push(std::mem::take(&mut pts));
+                }
+                prev_y = None;
+                continue;
+            }
             let (x, y) = (f.sx(p[0]), f.sy(p[1].clamp(f.ys[0], f.ys[1])));
             if self.steps
                 && let Some(py) = prev_y
@@ -141,7 +155,10 @@ impl LinePlot {
             pts.push([x, y]);
             prev_y = Some(y);
         }
-        pts
+        if !pts.is_empty() {
+            runs.push(pts);
+        }
+        runs
     }
 
     /// The plot as an RGB raster of `(640 x 420) * scale` pixels (the SVG
@@ -213,7 +230,10 @@ impl LinePlot {
         );
         for (k, series) in self.series.iter().enumerate() {
             let colour = hex_rgb(COLOURS[k % COLOURS.len()]);
-            c.polyline(&self.path(&f, series), SERIES_WIDTH, colour);
+            for run in self.runs(&f, series) {
+                // A lone point is a dot (the raster draws a 1-point run so).
+                c.polyline(&run, SERIES_WIDTH, colour);
+            }
             let ly = MARGIN_TOP + 14.0 + 18.0 * k as f64;
             let lx = MARGIN_LEFT + f.pw + 12.0;
             c.polyline(&[[lx, ly], [lx + 20.0, ly]], SERIES_WIDTH, colour);
@@ -306,16 +326,25 @@ impl LinePlot {
         );
         for (k, series) in self.series.iter().enumerate() {
             let colour = COLOURS[k % COLOURS.len()];
-            let pts: Vec<String> = self
-                .path(&fr, series)
-                .iter()
-                .map(|p| format!("{:.2},{:.2}", p[0], p[1]))
-                .collect();
-            let _ = writeln!(
-                s,
-                r#"<polyline fill="none" stroke="{colour}" stroke-width="2" points="{}"/>"#,
-                pts.join(" ")
-            );
+            for run in self.runs(&fr, series) {
+                if let [p] = run.as_slice() {
+                    let _ = writeln!(
+                        s,
+                        r#"<circle cx="{:.2}" cy="{:.2}" r="{LONE_POINT_RADIUS}" fill="{colour}"/>"#,
+                        p[0], p[1]
+                    );
+                    continue;
+                }
+                let pts: Vec<String> = run
+                    .iter()
+                    .map(|p| format!("{:.2},{:.2}", p[0], p[1]))
+                    .collect();
+                let _ = writeln!(
+                    s,
+                    r#"<polyline fill="none" stroke="{colour}" stroke-width="2" points="{}"/>"#,
+                    pts.join(" ")
+                );
+            }
             let ly = MARGIN_TOP + 14.0 + 18.0 * k as f64;
             let lx = MARGIN_LEFT + pw + 12.0;
             let _ = writeln!(
@@ -582,6 +611,40 @@ mod tests {
         let want = format!("points=\"{x1:.2},{y1:.2} {x2:.2},{MARGIN_TOP:.2}\"");
         assert!(s.contains(&want), "{s}");
         assert_eq!(s.matches("<polyline").count(), 1);
+    }
+
+    #[test]
+    fn a_non_finite_point_breaks_the_line() {
+        let p = LinePlot {
+            title: "errors".into(),
+            x_label: "frame".into(),
+            y_label: "m".into(),
+            y_range: None,
+            steps: false,
+            series: vec![Series {
+                name: "localised".into(),
+                points: vec![
+                    [0.0, 1.0],
+                    [1.0, 2.0],
+                    [2.0, f64::INFINITY],
+                    [3.0, 3.0],
+                    [4.0, f64::NAN],
+                    [5.0, 1.0],
+                    [6.0, 2.0],
+                ],
+            }],
+        };
+        let s = p.to_svg();
+        // Frames 0-1 and 5-6 are lines; frame 3 alone is a dot.
+        assert_eq!(s.matches("<polyline").count(), 2, "{s}");
+        assert_eq!(s.matches("<circle").count(), 1, "{s}");
+        // The raster draws the dot too: a pixel of the series colour at
+        // frame 3's position.
+        let r = p.to_rgb(2);
+        let f = p.frame();
+        let (x, y) = (f.sx(3.0) * 2.0, f.sy(3.0) * 2.0);
+        let i = (y as usize * r.width as usize + x as usize) * 3;
+        assert_eq!(r.pixels[i..i + 3], hex_rgb(COLOURS[0]));
     }
 
     #[test]
