@@ -272,15 +272,8 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
         .map(|(_, image, depth, _, _)| frame_key(image, depth.as_deref()))
         .collect();
     let (mut checkpoint, _) = Checkpoint::open(&args.out, &key, &names)?;
-    let reusable = |i: usize, c: &Checkpoint| {
-        c.done
-            .get(i)
-            .cloned()
-            .flatten()
-            .filter(|d| d.frame_key == frame_keys[i])
-    };
     let resumed = (0..n)
-        .filter(|&i| reusable(i, &checkpoint).is_some())
+        .filter(|&i| reusable(&checkpoint, &frame_keys, i).is_some())
         .count();
     if resumed > 0 {
         eprintln!(
@@ -295,7 +288,7 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
     let mut icp_s = Vec::new();
     let mut confidence = Vec::new();
     for (i, (name, image, depth, k, prior)) in input.frames.iter().enumerate() {
-        let done = match reusable(i, &checkpoint) {
+        let done = match reusable(&checkpoint, &frame_keys, i).cloned() {
             Some(d) => d,
             None => {
                 let mut d = localize_frame(&loc, &args, name, image, depth.as_deref(), *k, *prior)?;
@@ -383,6 +376,15 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
         json_path.display()
     );
     Ok(())
+}
+
+/// Frame `i` of the checkpoint when its image and depth bytes still match
+/// `frame_keys[i]`.
+fn reusable<'a>(c: &'a Checkpoint, frame_keys: &[String], i: usize) -> Option<&'a Done> {
+    c.done
+        .get(i)?
+        .as_ref()
+        .filter(|d| frame_keys.get(i) == Some(&d.frame_key))
 }
 
 /// Localises one frame: its pose-file line and report entry.
