@@ -12,11 +12,12 @@
 //! training). `cargo xtask train pose` (2026-12-21, about 40 min on the
 //! shared VM: 1,276 s of training, then 12,800 views rendered and
 //! embedded) rebuilt the shipped `views.npy` and `views.json` byte for
-//! byte, but not `pose.onnx`: the shipped one was trained on 2026-12-15
-//! (commit 1b252cf) and the current code trains another model from the
-//! step-25 loss on (4.7578 against 4.7645). The current code is
-//! deterministic as far as checked: two runs log the same losses bit for
-//! bit over the first 50 steps.
+//! byte; the `pose.onnx` it wrote is the one shipped since, and a second
+//! `skyloc train pose` from the same rendered flights (321 s of training
+//! on a quiet VM) wrote the same bytes and the same loss at every logged
+//! step. (The regressor shipped before, trained on 2026-12-15 by commit
+//! 1b252cf, was not reproducible by the current code: the losses parted
+//! from step 25 on, 4.7578 against 4.7645.)
 
 use std::path::{Path, PathBuf};
 
