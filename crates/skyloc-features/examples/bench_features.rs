@@ -3,11 +3,14 @@
 //! `SKYLOC_ORT_LIB`) ONNX Runtime, 1 and 2 threads, images/s at SIZE x SIZE.
 //!
 //! `cargo run --release -p skyloc-features --example bench_features
-//! [--features onnxruntime] -- [FUSED.onnx MULTIBRANCH.onnx [SIZE] [BATCH]]`
+//! [--features onnxruntime] -- [FUSED.onnx MULTIBRANCH.onnx] [SIZE [BATCH]]`
 //! (a run folder of `skyloc train features` has both files). Without
 //! files it times the shipped fused model against a multi-branch graph of
 //! the same architecture (seeded weights: the speed does not depend on
-//! them), written to a temporary folder. The dev profile
+//! them), written to a temporary folder. The two graphs are timed in
+//! alternation, `ROUNDS` rounds of `REPEAT` calls each, and each one's
+//! median round is reported, so load that comes and goes on a shared
+//! machine hits both alike. The dev profile
 //! builds tract and ort at opt-level 3, so `target/debug/examples/` measures
 //! the same kernels.
 
@@ -25,8 +28,10 @@ const DEFAULT_SIZE: usize = 384;
 const DEFAULT_BATCH: usize = 8;
 /// Untimed calls.
 const WARMUP: usize = 1;
-/// Timed calls.
-const REPEAT: usize = 4;
+/// Timed calls per round.
+const REPEAT: usize = 2;
+/// Alternating rounds per graph (the median round counts).
+const ROUNDS: usize = 5;
 /// Weight seed of the multi-branch graph built when no files are given.
 const MULTIBRANCH_SEED: u64 = 1;
 
@@ -42,7 +47,9 @@ impl Drop for TempDir {
 fn main() -> Result<()> {
     let mut args: Vec<String> = std::env::args().collect();
     let _tmp;
-    if args.len() < 3 {
+    // No model files: the first argument, if any, is already the size.
+    if args.get(1).is_none_or(|a| a.parse::<usize>().is_ok()) {
+        let numbers: Vec<String> = args.iter().skip(1).cloned().collect();
         let dir =
             std::env::temp_dir().join(format!("skyloc-bench-features-{}", std::process::id()));
         std::fs::create_dir_all(&dir).map_err(|e| Error::Param {
@@ -63,17 +70,20 @@ fn main() -> Result<()> {
         args.truncate(1);
         args.push(fused.display().to_string());
         args.push(multi.display().to_string());
-        args.push(
-            skyloc_features::builtin::input_size()?
-                .max(DEFAULT_SIZE)
-                .to_string(),
-        );
+        if numbers.is_empty() {
+            args.push(
+                skyloc_features::builtin::input_size()?
+                    .max(DEFAULT_SIZE)
+                    .to_string(),
+            );
+        }
+        args.extend(numbers);
         _tmp = TempDir(dir);
     }
     let [_, fused, multi, ..] = args.as_slice() else {
         return Err(Error::Param {
             name: "args",
-            reason: "usage: bench_features [FUSED.onnx MULTIBRANCH.onnx [SIZE] [BATCH]]".into(),
+            reason: "usage: bench_features [FUSED.onnx MULTIBRANCH.onnx] [SIZE [BATCH]]".into(),
         });
     };
     let size = args
@@ -105,24 +115,38 @@ fn main() -> Result<()> {
                 threads,
                 ..InferOptions::default()
             };
-            let mut rates = Vec::new();
+            let mut models = Vec::new();
             for path in [multi, fused] {
-                let model = match Model::load(&PathBuf::from(path), &opts) {
-                    Ok(m) => m,
+                match Model::load(&PathBuf::from(path), &opts) {
+                    Ok(m) => models.push(m),
                     Err(e) => {
                         println!("{b:?} {threads}: skipped ({e})");
                         break;
                     }
-                };
+                }
+            }
+            for model in &models {
                 for _ in 0..WARMUP {
                     model.run(std::slice::from_ref(&input))?;
                 }
-                let t = Instant::now();
-                for _ in 0..REPEAT {
-                    model.run(std::slice::from_ref(&input))?;
-                }
-                rates.push((REPEAT * batch) as f64 / t.elapsed().as_secs_f64());
             }
+            let mut rounds = vec![Vec::with_capacity(ROUNDS); models.len()];
+            for _ in 0..ROUNDS {
+                for (model, times) in models.iter().zip(&mut rounds) {
+                    let t = Instant::now();
+                    for _ in 0..REPEAT {
+                        model.run(std::slice::from_ref(&input))?;
+                    }
+                    times.push(t.elapsed().as_secs_f64());
+                }
+            }
+            let rates: Vec<f64> = rounds
+                .iter_mut()
+                .map(|times| {
+                    times.sort_by(f64::total_cmp);
+                    (REPEAT * batch) as f64 / times[times.len() / 2]
+                })
+                .collect();
             if let [m, f] = rates.as_slice() {
                 println!(
                     "| {} | {threads} | {m:.1} | {f:.1} | {:.2}x |",

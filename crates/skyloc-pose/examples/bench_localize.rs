@@ -122,8 +122,10 @@ fn main() -> Result<()> {
         "{frames} frames of {WIDTH}x{HEIGHT}, {TILES} tiles, {} rendered views",
         views.len()
     );
-    println!("| backend | threads | enhance + retrieve + regress ms/frame | ICP ms/frame |");
-    println!("|---|---|---|---|");
+    println!(
+        "| backend | threads | enhance + retrieve + views + regress ms/frame | the same without views | ICP ms/frame |"
+    );
+    println!("|---|---|---|---|---|");
     for b in backends {
         for threads in [1, 2] {
             let opts = InferOptions {
@@ -156,38 +158,44 @@ fn main() -> Result<()> {
                 .build()
                 .map_err(|e| skyloc_pose::Error::param("threads", e.to_string()))?;
             let size = skyloc_features::builtin::input_size()?;
-            let (mut fast, mut icp) = (0.0, 0.0);
+            let (mut fast, mut no_views, mut icp) = (0.0, 0.0, 0.0);
             pool.install(|| -> Result<()> {
                 // Regression + ICP from the prior: the ICP time of a frame.
-                let run = |params: LocalizeParams| -> Result<_> {
+                let run = |params: LocalizeParams, with_views: bool| -> Result<_> {
                     Localizer {
                         params,
                         regressor: Some(&reg),
                         features: Some((&features, size)),
                         enhancer: Some(&enhancer),
                         map: &map,
-                        views: Some(&views),
+                        views: with_views.then_some(&views),
                     }
                     .localize(&frame)
                 };
-                run(LocalizeParams::default())?;
+                run(LocalizeParams::default(), true)?;
+                let no_icp = || LocalizeParams {
+                    icp: false,
+                    ..LocalizeParams::default()
+                };
+                // Alternating, so load that comes and goes hits both alike.
                 for _ in 0..frames {
-                    let r = run(LocalizeParams {
-                        icp: false,
-                        ..LocalizeParams::default()
-                    })?;
-                    fast += r.ms_without_icp;
-                    let r = run(LocalizeParams {
-                        coarse_from_prior: true,
-                        ..LocalizeParams::default()
-                    })?;
+                    fast += run(no_icp(), true)?.ms_without_icp;
+                    no_views += run(no_icp(), false)?.ms_without_icp;
+                    let r = run(
+                        LocalizeParams {
+                            coarse_from_prior: true,
+                            ..LocalizeParams::default()
+                        },
+                        true,
+                    )?;
                     icp += r.icp.map_or(0.0, |s| s.seconds * 1e3);
                 }
                 Ok(())
             })?;
             println!(
-                "| {b:?} | {threads} | {:.1} | {:.1} |",
+                "| {b:?} | {threads} | {:.1} | {:.1} | {:.1} |",
                 fast / frames as f64,
+                no_views / frames as f64,
                 icp / frames as f64
             );
         }

@@ -417,6 +417,45 @@ pub fn train_pose(
     pool.install(|| run(params, train_flights, test_flights, run_dir, progress, note))
 }
 
+/// One training frame as the checkpoint's identity sees it.
+#[derive(Debug, PartialEq, Serialize)]
+struct FrameIdentity {
+    name: String,
+    rotation: [f64; 4],
+    translation: [f64; 3],
+    /// blake3 of the image bytes (then of the variants', when used).
+    images: Vec<String>,
+}
+
+/// What the training frames are, for the checkpoint's identity: each
+/// frame's name, pose (bit for bit) and the digest of its image bytes (and
+/// of its variants' when they are trained on). A flight rendered again at
+/// the same path, with other poses or pictures, does not resume a run
+/// trained on the old one; the same frames moved to another folder do.
+fn training_data_identity(samples: &[PoseSample], variants: bool) -> Result<Vec<FrameIdentity>> {
+    let digest = |path: &Path| -> Result<String> {
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        Ok(blake3::hash(&bytes).to_hex().to_string())
+    };
+    samples
+        .iter()
+        .map(|s| {
+            let mut images = vec![digest(&s.image)?];
+            if variants {
+                for (_, v) in &s.variants {
+                    images.push(digest(v)?);
+                }
+            }
+            Ok(FrameIdentity {
+                name: s.name.clone(),
+                rotation: s.pose.rotation.to_array(),
+                translation: s.pose.translation,
+                images,
+            })
+        })
+        .collect()
+}
+
 fn run(
     params: &TrainPoseParams,
     train_flights: &[PathBuf],
@@ -432,6 +471,7 @@ fn run(
     if samples.len() < 2 {
         return Err(Error::param("flights", "need at least 2 training frames"));
     }
+    let data = training_data_identity(&samples, params.variants)?;
     let centres: Vec<[f64; 3]> = samples.iter().map(|s| s.pose.camera_center()).collect();
     let norm = PoseNormalisation::from_centres(&centres, MIN_POSITION_STD_M)?;
     let backbone = skyloc_features::builtin::graph()?;
@@ -564,7 +604,7 @@ fn run(
         params.variants,
         params.augment,
         params.half_turn,
-        train_flights,
+        &data,
     ))?;
     let mut progress_plain = |r: &LogRecord| progress(r);
     let rep = train(
@@ -657,6 +697,40 @@ pub fn regression_rows(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_training_data_identity_follows_the_frames_not_their_folder() {
+        let frame = |dir: &Path, name: &str, bytes: &[u8], z: f64| {
+            let image = dir.join(format!("{name}.png"));
+            std::fs::write(&image, bytes).unwrap();
+            PoseSample {
+                name: name.into(),
+                image,
+                variants: vec![("night".into(), dir.join("missing-night.png"))],
+                pose: Pose::from_rotation_and_center(
+                    skyloc_core::pose::Quat::IDENTITY,
+                    [1.0, 2.0, z],
+                ),
+                depth: None,
+                prior: None,
+            }
+        };
+        let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+        let id = |s: &[PoseSample]| training_data_identity(s, false).unwrap();
+        let here = id(&[frame(a.path(), "f0", b"pixels", 100.0)]);
+        // The same frame in another folder: the same identity.
+        assert_eq!(here, id(&[frame(b.path(), "f0", b"pixels", 100.0)]));
+        // Other pixels, another pose, another name: another identity.
+        assert_ne!(here, id(&[frame(b.path(), "f0", b"pixelz", 100.0)]));
+        assert_ne!(here, id(&[frame(b.path(), "f0", b"pixels", 100.5)]));
+        assert_ne!(here, id(&[frame(b.path(), "f1", b"pixels", 100.0)]));
+        // Variants count only when trained on; a missing one is an error
+        // that names it.
+        let err = training_data_identity(&[frame(a.path(), "f0", b"pixels", 100.0)], true)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("missing-night.png"), "{err}");
+    }
 
     #[test]
     fn rotation_matrices_match_the_core_quaternion() {

@@ -92,7 +92,12 @@ impl OrtEngine {
             path: path.to_path_buf(),
             reason: format!("ONNX Runtime cannot load it: {e}"),
         };
-        let mut builder = Session::builder().map_err(infer_err)?;
+        // No spin-waiting in the intra-op pool: a pipeline holds several
+        // sessions (enhancer, EffiVGG, regressor) next to rayon's pool, and
+        // idle threads that spin take the cores the running one needs.
+        let mut builder = Session::builder()
+            .and_then(|b| b.with_intra_op_spinning(false))
+            .map_err(infer_err)?;
         if threads > 0 {
             builder = builder.with_intra_threads(threads).map_err(infer_err)?;
         }
