@@ -125,7 +125,7 @@ const EXAMPLES: [Example; 8] = [
         args: &[],
     },
     Example {
-        title: "Localisation per frame (enhance + retrieve + regress | ICP)",
+        title: "Localisation per frame (enhance + retrieve + views + regress | without views | ICP)",
         package: "skyloc-pose",
         example: "bench_localize",
         features: "onnxruntime",

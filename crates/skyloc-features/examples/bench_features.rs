@@ -125,6 +125,9 @@ fn main() -> Result<()> {
                     }
                 }
             }
+            if models.len() < 2 {
+                continue;
+            }
             for model in &models {
                 for _ in 0..WARMUP {
                     model.run(std::slice::from_ref(&input))?;

@@ -1,7 +1,8 @@
 //! Per-frame time of `skyloc localize` with the shipped models: enhance +
-//! retrieve + regress (the "without ICP" budget: at most 100 ms
-//! with ONNX Runtime), and ICP reported separately, on tract and (feature
-//! `onnxruntime`, `SKYLOC_ORT_LIB`) ONNX Runtime, 1 and 2 threads.
+//! retrieve + rendered views + regress (the "without ICP" budget:
+//! at most 100 ms with ONNX Runtime), the same without the views (timed in
+//! alternation with it), and ICP reported separately, on tract and
+//! (feature `onnxruntime`, `SKYLOC_ORT_LIB`) ONNX Runtime, 1 and 2 threads.
 //!
 //! `cargo run -p skyloc-pose --example bench_localize [--features
 //! onnxruntime] -- [FRAMES]`. The frame is a 512 x 384 synthetic image

@@ -423,13 +423,15 @@ struct FrameIdentity {
     name: String,
     rotation: [f64; 4],
     translation: [f64; 3],
-    /// blake3 of the image bytes (then of the variants', when used).
-    images: Vec<String>,
+    /// `("image", blake3 of its bytes)`, then `("night", ...)` when night
+    /// views are trained on and the frame has one.
+    images: Vec<(String, String)>,
 }
 
 /// What the training frames are, for the checkpoint's identity: each
 /// frame's name, pose (bit for bit) and the digest of its image bytes (and
-/// of its variants' when they are trained on). A flight rendered again at
+/// of its night rendering when night views are trained on: the only
+/// variant training reads). A flight rendered again at
 /// the same path, with other poses or pictures, does not resume a run
 /// trained on the old one; the same frames moved to another folder do.
 fn training_data_identity(samples: &[PoseSample], variants: bool) -> Result<Vec<FrameIdentity>> {
@@ -440,11 +442,9 @@ fn training_data_identity(samples: &[PoseSample], variants: bool) -> Result<Vec<
     samples
         .iter()
         .map(|s| {
-            let mut images = vec![digest(&s.image)?];
-            if variants {
-                for (_, v) in &s.variants {
-                    images.push(digest(v)?);
-                }
+            let mut images = vec![("image".to_owned(), digest(&s.image)?)];
+            if variants && let Some((kind, v)) = s.variants.iter().find(|(k, _)| k == NIGHT) {
+                images.push((kind.clone(), digest(v)?));
             }
             Ok(FrameIdentity {
                 name: s.name.clone(),
@@ -706,7 +706,10 @@ mod tests {
             PoseSample {
                 name: name.into(),
                 image,
-                variants: vec![("night".into(), dir.join("missing-night.png"))],
+                variants: vec![
+                    ("fog".into(), dir.join("missing-fog.png")),
+                    (NIGHT.into(), dir.join("missing-night.png")),
+                ],
                 pose: Pose::from_rotation_and_center(
                     skyloc_core::pose::Quat::IDENTITY,
                     [1.0, 2.0, z],
@@ -724,12 +727,21 @@ mod tests {
         assert_ne!(here, id(&[frame(b.path(), "f0", b"pixelz", 100.0)]));
         assert_ne!(here, id(&[frame(b.path(), "f0", b"pixels", 100.5)]));
         assert_ne!(here, id(&[frame(b.path(), "f1", b"pixels", 100.0)]));
-        // Variants count only when trained on; a missing one is an error
-        // that names it.
+        // The night variant counts only when trained on (other kinds are
+        // never read, so their missing files do not matter); a missing
+        // night image is an error that names it.
         let err = training_data_identity(&[frame(a.path(), "f0", b"pixels", 100.0)], true)
             .unwrap_err()
             .to_string();
         assert!(err.contains("missing-night.png"), "{err}");
+        let mut s = frame(a.path(), "f0", b"pixels", 100.0);
+        std::fs::write(a.path().join("missing-night.png"), b"dark").unwrap();
+        let with_night = training_data_identity(std::slice::from_ref(&s), true).unwrap();
+        assert_ne!(with_night, here);
+        assert_eq!(with_night[0].images[1].0, NIGHT);
+        // The same bytes under another kind are not the night view.
+        s.variants = vec![("fog".into(), a.path().join("missing-night.png"))];
+        assert_eq!(training_data_identity(&[s], true).unwrap(), here);
     }
 
     #[test]
