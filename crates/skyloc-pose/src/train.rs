@@ -225,7 +225,7 @@ fn plan_views(
 ) -> Vec<(usize, Source, Option<Photometric>, bool, u64)> {
     let mut out = Vec::new();
     for (i, s) in samples.iter().enumerate() {
-        let has_night = params.variants && s.variants.iter().any(|(k, _)| k == NIGHT);
+        let has_night = params.variants && night_image(s).is_some();
         let mut rng = SplitMix64::stream(seed, i as u64);
         for c in 0..params.copies {
             let source = match (c % 2, has_night) {
@@ -265,11 +265,7 @@ fn precompute(
                     let s = &samples[i];
                     let path = match source {
                         Source::Clean => &s.image,
-                        Source::Night => s
-                            .variants
-                            .iter()
-                            .find(|(k, _)| k == NIGHT)
-                            .map_or(&s.image, |(_, p)| p),
+                        Source::Night => night_image(s).unwrap_or(&s.image),
                     };
                     let mut img = read_rgb(path)?;
                     if let Some(a) = aug {
@@ -417,6 +413,14 @@ pub fn train_pose(
     pool.install(|| run(params, train_flights, test_flights, run_dir, progress, note))
 }
 
+/// The frame's night rendering (the only variant training reads), if any.
+fn night_image(s: &PoseSample) -> Option<&Path> {
+    s.variants
+        .iter()
+        .find(|(k, _)| k == NIGHT)
+        .map(|(_, p)| p.as_path())
+}
+
 /// One training frame as the checkpoint's identity sees it.
 #[derive(Debug, PartialEq, Serialize)]
 struct FrameIdentity {
@@ -443,8 +447,8 @@ fn training_data_identity(samples: &[PoseSample], variants: bool) -> Result<Vec<
         .iter()
         .map(|s| {
             let mut images = vec![("image".to_owned(), digest(&s.image)?)];
-            if variants && let Some((kind, v)) = s.variants.iter().find(|(k, _)| k == NIGHT) {
-                images.push((kind.clone(), digest(v)?));
+            if variants && let Some(v) = night_image(s) {
+                images.push((NIGHT.to_owned(), digest(v)?));
             }
             Ok(FrameIdentity {
                 name: s.name.clone(),
@@ -672,12 +676,7 @@ pub fn regression_rows(
     let day: Vec<PathBuf> = samples.iter().map(|s| s.image.clone()).collect();
     let night: Option<Vec<PathBuf>> = samples
         .iter()
-        .map(|s| {
-            s.variants
-                .iter()
-                .find(|(k, _)| k == NIGHT)
-                .map(|(_, p)| p.clone())
-        })
+        .map(|s| night_image(s).map(Path::to_path_buf))
         .collect();
     let mut sets = vec![("day", day)];
     if let Some(n) = night {
