@@ -11,6 +11,7 @@ mod generate;
 mod localize;
 mod localize_plots;
 mod localize_resume;
+mod locate;
 mod register;
 mod report;
 #[cfg(feature = "rerun")]
@@ -96,6 +97,10 @@ enum Command {
     /// Poses of drone frames against a map: enhance, retrieve, regress,
     /// refine with ICP (pose file + JSON report; evaluated on flights).
     Localize(localize::LocalizeArgs),
+    /// One camera frame against a georeferenced map picture and its
+    /// elevation (keypoints, matching, PnP): no depth, no GNSS; writes
+    /// POSE.json.
+    Locate(locate::LocateArgs),
     /// One HTML / Markdown / JSON report with pictures: retrieval,
     /// localisation runs, ICP, enhancement.
     Report(report::ReportArgs),
@@ -152,6 +157,7 @@ fn main() -> ExitCode {
                     || cause.downcast_ref::<skyloc_sim::Error>().is_some()
                     || cause.downcast_ref::<skyloc_dataset::Error>().is_some()
                     || cause.downcast_ref::<skyloc_metrics::Error>().is_some()
+                    || cause.downcast_ref::<skyloc_match::Error>().is_some()
                     || cause.downcast_ref::<BadInput>().is_some()
             });
             // One line: the context chain joined, innermost cause last.
@@ -213,6 +219,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Embed(args) => embed::run(args)?,
         Command::Retrieve(args) => retrieve::run(args)?,
         Command::Localize(args) => localize::run(args)?,
+        Command::Locate(args) => locate::run(args)?,
         Command::Report(args) => report::run(args)?,
         Command::Train(cmd) => train::run(cmd)?,
         Command::BenchRead { file, repeat } => bench_read(&file, repeat)?,

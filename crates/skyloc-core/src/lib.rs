@@ -33,6 +33,7 @@ pub mod pointcloud;
 pub mod polygon;
 pub mod pose;
 pub mod raster;
+pub mod rng;
 pub mod testing;
 
 pub use error::{Error, Location, ParseError, Result};

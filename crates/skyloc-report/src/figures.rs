@@ -287,3 +287,132 @@ mod tests {
         assert!(e.contains("missing.png"), "{e}");
     }
 }
+
+/// Colour of a verified (inlier) match line.
+const INLIER_COLOUR: Rgb<u8> = Rgb([44, 160, 44]);
+/// Colour of a rejected (outlier) match line.
+const OUTLIER_COLOUR: Rgb<u8> = Rgb([214, 39, 40]);
+
+/// Half the size of the cross that marks a rejected match, pixels.
+const CROSS_HALF_PX: f32 = 2.0;
+
+/// One match to draw: a point in the left picture, one in the right, and
+/// whether it was verified.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MatchLine {
+    /// Pixel in the left picture (pixel-centre convention).
+    pub left: [f32; 2],
+    /// Pixel in the right picture.
+    pub right: [f32; 2],
+    /// Verified by the pose (drawn green, on top) or rejected (red).
+    pub inlier: bool,
+}
+
+/// The two pictures side by side, both scaled to `height` pixels, with a
+/// green line for each verified match and a red cross at both ends of each
+/// rejected one, so a reader sees at a glance why a frame did or did not
+/// localise. Deterministic.
+pub fn matches_picture(
+    left: &RgbImage,
+    right: &RgbImage,
+    lines: &[MatchLine],
+    height: u32,
+) -> Result<RgbImage> {
+    if left.width() == 0
+        || left.height() == 0
+        || right.width() == 0
+        || right.height() == 0
+        || height == 0
+    {
+        return Err(Error::invalid(
+            "matches picture",
+            "an empty picture or height",
+        ));
+    }
+    let scale_l = height as f32 / left.height() as f32;
+    let scale_r = height as f32 / right.height() as f32;
+    let wl = ((left.width() as f32 * scale_l).round() as u32).max(1);
+    let wr = ((right.width() as f32 * scale_r).round() as u32).max(1);
+    let l = imageops::resize(left, wl, height, FilterType::Triangle);
+    let r = imageops::resize(right, wr, height, FilterType::Triangle);
+    let mut out = RgbImage::from_pixel(wl + GAP_PX + wr, height, BACKGROUND);
+    imageops::replace(&mut out, &l, 0, 0);
+    imageops::replace(&mut out, &r, i64::from(wl + GAP_PX), 0);
+    let offset = (wl + GAP_PX) as f32;
+    // Rejected matches as small red crosses at both ends (lines would bury
+    // the verified ones), verified ones as green lines on top.
+    for pass_inliers in [false, true] {
+        for m in lines.iter().filter(|m| m.inlier == pass_inliers) {
+            let a = [(m.left[0] + 0.5) * scale_l, (m.left[1] + 0.5) * scale_l];
+            let b = [
+                (m.right[0] + 0.5) * scale_r + offset,
+                (m.right[1] + 0.5) * scale_r,
+            ];
+            if m.inlier {
+                draw_segment(&mut out, a, b, INLIER_COLOUR);
+            } else {
+                for p in [a, b] {
+                    let r = CROSS_HALF_PX;
+                    draw_segment(
+                        &mut out,
+                        [p[0] - r, p[1] - r],
+                        [p[0] + r, p[1] + r],
+                        OUTLIER_COLOUR,
+                    );
+                    draw_segment(
+                        &mut out,
+                        [p[0] - r, p[1] + r],
+                        [p[0] + r, p[1] - r],
+                        OUTLIER_COLOUR,
+                    );
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// A one-pixel segment from `a` to `b` (clipped to the picture).
+fn draw_segment(img: &mut RgbImage, a: [f32; 2], b: [f32; 2], colour: Rgb<u8>) {
+    let steps = (b[0] - a[0]).abs().max((b[1] - a[1]).abs()).ceil().max(1.0) as u32;
+    for i in 0..=steps {
+        let t = i as f32 / steps as f32;
+        let x = a[0] + (b[0] - a[0]) * t;
+        let y = a[1] + (b[1] - a[1]) * t;
+        if x >= 0.0 && y >= 0.0 && (x as u32) < img.width() && (y as u32) < img.height() {
+            img.put_pixel(x as u32, y as u32, colour);
+        }
+    }
+}
+
+#[cfg(test)]
+mod match_picture_tests {
+    use super::*;
+
+    #[test]
+    fn matches_picture_draws_lines_between_the_halves() {
+        let left = RgbImage::from_pixel(20, 10, Rgb([0, 0, 0]));
+        let right = RgbImage::from_pixel(10, 5, Rgb([0, 0, 0]));
+        let lines = [
+            MatchLine {
+                left: [0.0, 4.5],
+                right: [9.0, 2.0],
+                inlier: true,
+            },
+            MatchLine {
+                left: [19.0, 0.0],
+                right: [0.0, 4.0],
+                inlier: false,
+            },
+        ];
+        let img = matches_picture(&left, &right, &lines, 10).unwrap();
+        assert_eq!((img.width(), img.height()), (20 + GAP_PX + 20, 10));
+        // The gap is crossed by the green line only; the rejected match is
+        // a red cross at its ends.
+        let gap_x = 20 + GAP_PX / 2;
+        assert!((0..10).any(|y| *img.get_pixel(gap_x, y) == INLIER_COLOUR));
+        assert!(!(0..10).any(|y| *img.get_pixel(gap_x, y) == OUTLIER_COLOUR));
+        assert_eq!(*img.get_pixel(19, 0), OUTLIER_COLOUR);
+        assert!(matches_picture(&left, &right, &lines, 0).is_err());
+    }
+}

@@ -1,0 +1,26 @@
+//! The one error type of skyloc-match.
+
+/// Result alias used throughout skyloc-match.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// Every failure skyloc-match reports as an error.
+///
+/// A frame that cannot be localised (too few matches, a degenerate inlier
+/// set) is not an error: [`locate`](crate::locate) returns a
+/// [`LocateResult`](crate::LocateResult) whose status says why.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// A parameter or an input is out of its valid range.
+    #[error("invalid input: {0}")]
+    InvalidInput(String),
+    /// An error from skyloc-core (files, rasters, cameras).
+    #[error(transparent)]
+    Core(#[from] skyloc_core::Error),
+}
+
+impl Error {
+    /// An [`Error::InvalidInput`] with the given message.
+    pub fn input(message: impl Into<String>) -> Self {
+        Self::InvalidInput(message.into())
+    }
+}
