@@ -879,3 +879,224 @@ fn dataset_build_scheme_flags() {
     // Nothing was written by the refused commands.
     assert!(!Path::new(&ds).exists());
 }
+
+/// `CAMERA.json` of the downscaled Brighton photos (ODM's calibration).
+const BRIGHTON_CAMERA: &str = r#"{"width": 1000, "height": 562, "fx": 561.6906, "fy": 561.6906, "cx": 500, "cy": 281, "k1": 0.006, "k2": 0.016}"#;
+
+#[test]
+fn locate_a_real_photo_without_gnss_and_fail_cleanly_on_a_blank_one() {
+    let Some(b) = shared("brighton") else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let cam = dir.path().join("camera.json");
+    std::fs::write(&cam, BRIGHTON_CAMERA).unwrap();
+    let pose = dir.path().join("out/pose.json");
+    let png = dir.path().join("matches.png");
+    let ortho = b.join("odm/odm_orthophoto.tif");
+    let dsm = b.join("odm/dsm.tif");
+    let photo = b.join("images/DJI_0033.JPG");
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let out = skyloc(&[
+        "locate",
+        &s(&photo),
+        "--ortho",
+        &s(&ortho),
+        "--dsm",
+        &s(&dsm),
+        "--camera",
+        &s(&cam),
+        "-o",
+        &s(&pose),
+        "--matches-png",
+        &s(&png),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&pose).unwrap()).unwrap();
+    assert_eq!(v["status"], "localised");
+    assert!(v["inliers"].as_u64().unwrap() >= 12);
+    let q: Vec<f64> = v["q"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    assert!((q.iter().map(|x| x * x).sum::<f64>() - 1.0).abs() < 1e-9);
+    // ODM's camera centre of this photo, from shots.geojson.
+    let (flight, _) = skyloc_dataset::inputs::odm::OdmSurvey::open(
+        &b,
+        &skyloc_dataset::inputs::odm::OdmParams::default(),
+    )
+    .unwrap();
+    let gt = flight
+        .frames
+        .iter()
+        .find(|f| f.name == "DJI_0033")
+        .unwrap()
+        .pose()
+        .unwrap()
+        .camera_center();
+    let c: Vec<f64> = v["centre"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    let d = ((c[0] - gt[0]).powi(2) + (c[1] - gt[1]).powi(2) + (c[2] - gt[2]).powi(2)).sqrt();
+    assert!(d < 3.0, "{d} m from ODM's centre");
+    assert!(std::fs::metadata(&png).unwrap().len() > 1000);
+
+    // A blank frame: exit 0, status failed with a reason.
+    let blank = dir.path().join("blank.png");
+    image::GrayImage::from_pixel(1000, 562, image::Luma([128]))
+        .save(&blank)
+        .unwrap();
+    let out = skyloc(&[
+        "locate",
+        &s(&blank),
+        "--ortho",
+        &s(&ortho),
+        "--dsm",
+        &s(&dsm),
+        "--camera",
+        &s(&cam),
+        "-o",
+        &s(&pose),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&pose).unwrap()).unwrap();
+    assert_eq!(v["status"], "failed");
+    assert!(
+        v["reason"].as_str().unwrap().contains("too few matches"),
+        "{v}"
+    );
+    assert!(v["q"].is_null() && v["centre"].is_null());
+}
+
+#[test]
+fn locate_bad_input_exits_2_naming_the_file_and_writes_nothing() {
+    let Some(b) = shared("brighton") else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let cam = dir.path().join("camera.json");
+    std::fs::write(&cam, BRIGHTON_CAMERA).unwrap();
+    let ortho = b.join("odm/odm_orthophoto.tif");
+    let dsm = b.join("odm/dsm.tif");
+    let photo = b.join("images/DJI_0033.JPG");
+    let pose = dir.path().join("pose.json");
+    // Not an image.
+    let not_image = dir.path().join("frame.png");
+    std::fs::write(&not_image, b"hello").unwrap();
+    // A map picture with no georeference.
+    let plain_map = dir.path().join("plain_map.png");
+    image::GrayImage::from_pixel(64, 64, image::Luma([10]))
+        .save(&plain_map)
+        .unwrap();
+    // A DSM in another CRS than the map (UTM 16N against 15N).
+    let mut other = skyloc_core::raster::read_f32(&dsm).unwrap();
+    other.crs = Some(skyloc_core::crs::Crs::from_epsg(32616));
+    let other_dsm = dir.path().join("dsm_16n.tif");
+    skyloc_core::raster::geotiff::write_f32(&other_dsm, &other, &Default::default()).unwrap();
+    // Intrinsics for another image size; a camera file that is not JSON.
+    let wrong_cam = dir.path().join("wrong_camera.json");
+    std::fs::write(&wrong_cam, BRIGHTON_CAMERA.replace("1000", "800")).unwrap();
+    let bad_cam = dir.path().join("bad_camera.json");
+    std::fs::write(&bad_cam, "{\"width\": 10").unwrap();
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (
+            vec![
+                s(&not_image),
+                "--dsm".into(),
+                s(&dsm),
+                "--ortho".into(),
+                s(&ortho),
+                "--camera".into(),
+                s(&cam),
+            ],
+            "frame.png",
+        ),
+        (
+            vec![
+                s(&photo),
+                "--dsm".into(),
+                s(&dsm),
+                "--ortho".into(),
+                s(&plain_map),
+                "--camera".into(),
+                s(&cam),
+            ],
+            "plain_map.png",
+        ),
+        (
+            vec![
+                s(&photo),
+                "--dsm".into(),
+                s(&other_dsm),
+                "--ortho".into(),
+                s(&ortho),
+                "--camera".into(),
+                s(&cam),
+            ],
+            "dsm_16n.tif",
+        ),
+        (
+            vec![
+                s(&photo),
+                "--dsm".into(),
+                s(&dsm),
+                "--ortho".into(),
+                s(&ortho),
+                "--camera".into(),
+                s(&wrong_cam),
+            ],
+            "wrong_camera.json",
+        ),
+        (
+            vec![
+                s(&photo),
+                "--dsm".into(),
+                s(&dsm),
+                "--ortho".into(),
+                s(&ortho),
+                "--camera".into(),
+                s(&bad_cam),
+            ],
+            "bad_camera.json",
+        ),
+        (
+            vec![
+                s(&photo),
+                "--ortho".into(),
+                s(&ortho),
+                "--camera".into(),
+                s(&cam),
+            ],
+            "--dsm",
+        ),
+    ];
+    for (args, name) in cases {
+        let mut all = vec!["locate".to_string()];
+        all.extend(args);
+        all.extend(["-o".to_string(), s(&pose)]);
+        let refs: Vec<&str> = all.iter().map(String::as_str).collect();
+        let out = skyloc(&refs);
+        let err = String::from_utf8(out.stderr).unwrap();
+        assert_eq!(out.status.code(), Some(2), "{name}: {err}");
+        assert!(err.contains(name), "{name}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+        assert!(!err.contains("panicked"), "{err}");
+        assert!(!pose.exists(), "{name}: wrote {}", pose.display());
+    }
+}
