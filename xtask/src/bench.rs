@@ -48,6 +48,18 @@ pub enum BenchTask {
         #[arg(long, default_value = "target/skyloc/bench/BENCH.md")]
         out: PathBuf,
     },
+    /// Camera-only localisation (skyloc-match) vs OpenCV (SIFT, ratio 0.8,
+    /// solvePnPRansac with SQPnP) on the same files, 1 and 2 threads: a
+    /// view rendered from the Autzen ortho and the 18 Brighton photos.
+    Match {
+        /// Timed repetitions (the median is reported).
+        #[arg(long, default_value_t = 3)]
+        repeat: usize,
+        /// Python environment with opencv-python-headless and numpy
+        /// (skyloc only when absent).
+        #[arg(long, default_value = "target/bench-venv")]
+        venv: PathBuf,
+    },
     /// ICP registration time and accuracy vs small_gicp and Open3D on the
     /// same synthetic clouds (see crates/skyloc-icp/benches/RESULTS.md).
     Icp {
@@ -253,6 +265,7 @@ pub fn run(task: BenchTask) -> anyhow::Result<()> {
             install_peers,
         } => bench_io(points, ascii_points, repeat, &venv, install_peers),
         BenchTask::Icp { sizes, venv } => bench_icp(&sizes, &venv),
+        BenchTask::Match { repeat, venv } => bench_match(repeat, &venv),
     }
 }
 
@@ -690,4 +703,120 @@ fn bench_io(
     std::fs::write(&report, &table).with_context(|| format!("writing {}", report.display()))?;
     eprintln!("table written to {}", report.display());
     Ok(())
+}
+
+/// `bench match`: the skyloc-match example at 1 and 2 threads, then the
+/// OpenCV peer on the files it wrote; one Markdown table of both.
+fn bench_match(repeat: usize, venv: &Path) -> anyhow::Result<()> {
+    let root = workspace_root();
+    let dir = root.join("target").join("skyloc").join("bench-match");
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let dir_s = dir.to_string_lossy().into_owned();
+    let repeat_s = repeat.max(1).to_string();
+    let status = Command::new(env!("CARGO"))
+        .current_dir(&root)
+        .args([
+            "build",
+            "--release",
+            "--quiet",
+            "-p",
+            "skyloc-match",
+            "--example",
+            "bench_match",
+        ])
+        .status()
+        .context("building the skyloc-match bench")?;
+    if !status.success() {
+        bail!("building the skyloc-match bench failed");
+    }
+    let exe = root
+        .join("target")
+        .join("release")
+        .join("examples")
+        .join("bench_match");
+    let mut rows: Vec<serde_json::Value> = Vec::new();
+    for threads in ["1", "2"] {
+        let out = Command::new(&exe)
+            .current_dir(&root)
+            .env("RAYON_NUM_THREADS", threads)
+            .args([dir_s.as_str(), repeat_s.as_str()])
+            .output()
+            .context("running the skyloc-match bench")?;
+        if !out.status.success() {
+            bail!(
+                "skyloc-match bench failed: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        rows.extend(json_lines(&out.stdout));
+    }
+    let venv = if venv.is_absolute() {
+        venv.to_path_buf()
+    } else {
+        root.join(venv)
+    };
+    let python = venv.join("bin").join("python");
+    if python_can_import(&python, "cv2") {
+        let script = root
+            .join("crates")
+            .join("skyloc-match")
+            .join("benches")
+            .join("opencv_peer.py");
+        let out = Command::new(&python)
+            .arg(script)
+            .args([dir_s.as_str(), repeat_s.as_str()])
+            .output()
+            .context("running the OpenCV peer")?;
+        if !out.status.success() {
+            bail!(
+                "OpenCV peer failed: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        rows.extend(json_lines(&out.stdout));
+    } else {
+        eprintln!(
+            "cv2 is not importable from {} (pip install opencv-python-headless numpy there); skyloc only",
+            python.display()
+        );
+    }
+    rows.sort_by_key(|r| {
+        (
+            r["case"].as_str().unwrap_or("").to_string(),
+            r["threads"].as_u64().unwrap_or(0),
+        )
+    });
+    let num = |r: &serde_json::Value, k: &str, digits: usize| {
+        r[k].as_f64()
+            .map_or_else(|| "-".to_string(), |v| format!("{v:.digits$}"))
+    };
+    let mut md = String::from(
+        "| case | implementation | threads | map prep ms | per frame ms | localised | median error | median deg |\n|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in &rows {
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} | {} | {} | {} {} | {} |",
+            r["case"].as_str().unwrap_or(""),
+            r["impl"].as_str().unwrap_or(""),
+            r["threads"],
+            num(r, "map_ms", 0),
+            num(r, "frame_ms", 0),
+            r["localised"].as_str().unwrap_or(""),
+            num(r, "median_error", 2),
+            r["units"].as_str().unwrap_or(""),
+            num(r, "median_deg", 2),
+        );
+    }
+    print!("{md}");
+    std::fs::write(dir.join("BENCH.md"), &md)
+        .with_context(|| format!("writing {}", dir.display()))?;
+    Ok(())
+}
+
+fn json_lines(bytes: &[u8]) -> Vec<serde_json::Value> {
+    String::from_utf8_lossy(bytes)
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect()
 }

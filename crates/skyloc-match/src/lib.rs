@@ -26,6 +26,7 @@ pub mod locate;
 pub mod matcher;
 pub mod pnp;
 pub mod sift;
+pub mod testing;
 
 pub use error::{Error, Result};
 pub use locate::{

@@ -9,6 +9,7 @@ use skyloc_core::raster::{Dsm, GeoTransform, read_f32, read_u8};
 use skyloc_core::testing::shared_data;
 use skyloc_dataset::inputs::odm::{OdmParams, OdmSurvey};
 use skyloc_match::gray::{self, Gray};
+use skyloc_match::testing::{render_flat, texture};
 use skyloc_match::{Elevation, LocateParams, MapImage, MapParams, locate};
 use skyloc_metrics::pose::{position_error, rotation_error_deg};
 use std::path::Path;
@@ -131,122 +132,31 @@ fn brighton_photos_localise_from_images_alone() {
     assert!(ncc_better * 4 >= n * 3, "{ncc_better} of {n}");
 }
 
-/// A deterministic aerial-like texture: blobs (canopy, roofs) and bars
-/// (roads) of many sizes on a mid-grey ground, `w` x `h` pixels.
-fn texture(w: usize, h: usize, seed: u64) -> Vec<u8> {
-    let mut rng = skyloc_core::rng::SplitMix64::new(seed);
-    let mut img = vec![0.5f32; w * h];
-    for _ in 0..(w * h / 120) {
-        let (cx, cy) = (rng.uniform() * w as f64, rng.uniform() * h as f64);
-        let s = 1.5 + 6.0 * rng.uniform().powi(2);
-        let a = (rng.uniform() - 0.5) * 0.8;
-        let r = (3.0 * s).ceil() as isize;
-        for dy in -r..=r {
-            for dx in -r..=r {
-                let (x, y) = (cx as isize + dx, cy as isize + dy);
-                if x < 0 || y < 0 || x >= w as isize || y >= h as isize {
-                    continue;
-                }
-                let d2 = (x as f64 - cx).powi(2) + (y as f64 - cy).powi(2);
-                img[y as usize * w + x as usize] += (a * (-d2 / (2.0 * s * s)).exp()) as f32;
-            }
-        }
-    }
-    img.iter()
-        .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
-        .collect()
-}
-
-/// A frame rendered from a map over flat ground at height 0: each pixel's
-/// ray hits the ground plane and samples the map bilinearly.
-fn render(
-    map: &[u8],
-    mw: usize,
-    mh: usize,
-    geo: &GeoTransform,
-    pose: &Pose,
-    k: &Intrinsics,
-) -> Vec<u8> {
-    let inv = pose.inverse();
-    let c = pose.camera_center();
-    let mut out = vec![0u8; (k.width * k.height) as usize];
-    for v in 0..k.height {
-        for u in 0..k.width {
-            let ray_c = k.unproject([f64::from(u) + 0.5, f64::from(v) + 0.5]);
-            let ray = inv.transform_vector(ray_c);
-            if ray[2] >= 0.0 {
-                continue;
-            }
-            let t = -c[2] / ray[2];
-            let (x, y) = (c[0] + t * ray[0], c[1] + t * ray[1]);
-            let Some([col, row]) = geo.map_to_pixel(x, y) else {
-                continue;
-            };
-            let (fc, fr) = (col - 0.5, row - 0.5);
-            if fc < 0.0 || fr < 0.0 || fc >= (mw - 1) as f64 || fr >= (mh - 1) as f64 {
-                continue;
-            }
-            let (c0, r0) = (fc.floor() as usize, fr.floor() as usize);
-            let (ax, ay) = (fc - c0 as f64, fr - r0 as f64);
-            let s = |cc: usize, rr: usize| f64::from(map[rr * mw + cc]);
-            let val = (1.0 - ay) * ((1.0 - ax) * s(c0, r0) + ax * s(c0 + 1, r0))
-                + ay * ((1.0 - ax) * s(c0, r0 + 1) + ax * s(c0 + 1, r0 + 1));
-            out[(v * k.width + u) as usize] = val.round() as u8;
-        }
-    }
-    out
-}
-
 #[test]
 fn synthetic_views_localise_to_centimetres_at_any_heading_and_a_4x_scale_gap() {
     use skyloc_core::pose::EulerConvention;
-    use skyloc_core::raster::Raster;
-    let (mw, mh) = (480usize, 480usize);
     // A 1 m/px map in a local metric frame (no CRS).
-    let geo = GeoTransform::north_up(1000.0, 2000.0, 1.0, 1.0);
-    let pixels = texture(mw, mh, 17);
-    let ortho = Raster {
-        width: mw,
-        height: mh,
-        bands: 1,
-        data: pixels.clone(),
-        geo: Some(geo),
-        crs: None,
-        nodata: None,
-    };
+    let mut ortho = texture(480, 480, 17);
+    ortho.geo = Some(GeoTransform::north_up(1000.0, 2000.0, 1.0, 1.0));
     let map = MapImage::new(&ortho, &Elevation::Constant(0.0), &MapParams::default()).unwrap();
     // 640 x 480 frames at 0.25 m/px (a 4x gap): f = 400 px at 100 m.
     let k = Intrinsics::new(640, 480, 400.0, 400.0, 320.0, 240.0).unwrap();
     let params = LocateParams::default();
-    for (i, (yaw, pitch, roll)) in [
+    let views = [
         (0.0, 0.0, 0.0),
         (130.0, 5.0, -3.0),
         (-70.0, -8.0, 4.0),
         (200.0, 2.0, 6.0),
-    ]
-    .into_iter()
-    .enumerate()
-    {
-        let centre = [
-            1000.0 + 200.0 + 15.0 * i as f64,
-            2000.0 - 240.0 + 10.0 * i as f64,
-            100.0,
-        ];
+    ];
+    for (i, (yaw, pitch, roll)) in views.into_iter().enumerate() {
+        let centre = [1200.0 + 15.0 * i as f64, 1760.0 + 10.0 * i as f64, 100.0];
         let angles = EulerConvention::YawPitchRoll {
             yaw,
             pitch: pitch - 90.0,
             roll,
         };
         let pose = Pose::from_euler(&angles, centre).unwrap();
-        let frame = Raster {
-            width: 640,
-            height: 480,
-            bands: 1,
-            data: render(&pixels, mw, mh, &geo, &pose, &k),
-            geo: None,
-            crs: None,
-            nodata: None,
-        };
+        let frame = render_flat(&ortho, &pose, &k, 0.0).unwrap();
         let res = locate(&frame, &k, &BrownDistortion::default(), &map, &params).unwrap();
         let est = res
             .pose
@@ -259,15 +169,7 @@ fn synthetic_views_localise_to_centimetres_at_any_heading_and_a_4x_scale_gap() {
         assert!(e < 0.3 && r < 0.2, "view {i}: {e} m, {r} deg");
     }
     // A frame of another texture does not localise, and says why.
-    let other = Raster {
-        width: 640,
-        height: 480,
-        bands: 1,
-        data: texture(640, 480, 99),
-        geo: None,
-        crs: None,
-        nodata: None,
-    };
+    let other = texture(640, 480, 99);
     let res = locate(&other, &k, &BrownDistortion::default(), &map, &params).unwrap();
     assert!(
         res.pose.is_none() && res.failure.is_some(),
