@@ -196,9 +196,12 @@ fn demo(out: &Path, rerun: bool) -> anyhow::Result<()> {
         ],
     )?;
     // The whole localisation pipeline with the shipped models (enhance,
-    // retrieve, regress, ICP against the DSM), day and night, evaluated
-    // against the flight's ground truth; retrieval alone as the baseline
-    // row; and the flight's noisy GNSS/IMU priors refined by ICP alone.
+    // retrieve, regress, match the frame to the ortho + PnP, ICP against
+    // the DSM), day and night, without GNSS, evaluated against the
+    // flight's ground truth; the same without the matching stage;
+    // retrieval alone as the baseline row; the flight's noisy GNSS/IMU
+    // priors refined by ICP alone, and searched by matching within a
+    // 300 m radius.
     let reports = localize_runs(
         &bin,
         &out,
@@ -208,9 +211,14 @@ fn demo(out: &Path, rerun: bool) -> anyhow::Result<()> {
         &[
             ("poses-day.txt", &[]),
             ("poses-night.txt", &["--variant", "night"]),
+            ("poses-day-no-match.txt", &["--no-match"]),
+            (
+                "poses-night-no-match.txt",
+                &["--variant", "night", "--no-match"],
+            ),
             (
                 "poses-day-retrieval.txt",
-                &["--no-views", "--no-regression", "--no-icp"],
+                &["--no-views", "--no-regression", "--no-icp", "--no-match"],
             ),
             (
                 "poses-night-retrieval.txt",
@@ -220,9 +228,14 @@ fn demo(out: &Path, rerun: bool) -> anyhow::Result<()> {
                     "--no-views",
                     "--no-regression",
                     "--no-icp",
+                    "--no-match",
                 ],
             ),
-            ("poses-prior-icp.txt", &["--from-prior"]),
+            ("poses-prior-icp.txt", &["--from-prior", "--no-match"]),
+            (
+                "poses-prior-match.txt",
+                &["--from-prior", "--prior-radius", "300"],
+            ),
         ],
     )?;
     // One report with pictures over all of it.
@@ -298,11 +311,15 @@ fn brighton(bin: &Path, survey: &Path, out: &Path, rerun: bool) -> anyhow::Resul
         &[],
         &[
             ("poses-images.txt", &["--no-icp"]),
+            ("poses-images-no-match.txt", &["--no-icp", "--no-match"]),
             (
                 "poses-retrieval.txt",
-                &["--no-icp", "--no-views", "--no-regression"],
+                &["--no-icp", "--no-views", "--no-regression", "--no-match"],
             ),
-            ("poses-prior.txt", &["--no-icp", "--from-prior"]),
+            (
+                "poses-prior.txt",
+                &["--no-icp", "--from-prior", "--no-match"],
+            ),
         ],
     )?;
     report(

@@ -17,6 +17,7 @@ use skyloc_core::pose::{Pose, Quat};
 use skyloc_enhance::{EnhanceParams, Enhancer};
 use skyloc_pose::data::{load_flight, read_rgb};
 use skyloc_pose::eval::{evaluate, markdown};
+use skyloc_pose::fine::MatchMap;
 use skyloc_pose::localize::{
     DEFAULT_LOW_LIGHT_LUMINANCE, EnhanceMode, FrameInput, LocalizeParams, Localizer, MapIndex,
     dsm_cloud,
@@ -84,6 +85,24 @@ pub struct LocalizeArgs {
     /// No ICP refinement.
     #[arg(long)]
     pub no_icp: bool,
+    /// No camera-only fine stage (keypoint matching to the ortho + PnP).
+    #[arg(long)]
+    pub no_match: bool,
+    /// Ortho GeoTIFF tile(s) of the map for the matching stage (default:
+    /// the input flight's `map.ortho`, else the `--dsm-from` flight's).
+    /// Matching also needs the map's DSM: `--dsm`, `--dsm-from`, or the
+    /// input flight's `map.dsm`.
+    #[arg(long)]
+    pub ortho: Vec<PathBuf>,
+    /// Each frame's prior (flight.json `prior`, e.g. dead reckoning after
+    /// GNSS loss) is within this many metres of the truth: the matching
+    /// stage searches the map inside this radius.
+    #[arg(long, value_name = "METRES")]
+    pub prior_radius: Option<f64>,
+    /// Most map windows the matching stage tries per frame (the prior,
+    /// the coarse estimate, then the retrieved tiles).
+    #[arg(long, default_value_t = skyloc_pose::fine::FineParams::default().max_candidates)]
+    pub match_candidates: usize,
     /// Start from each flight frame's prior pose (noisy GNSS/IMU) and refine
     /// it with ICP only.
     #[arg(long)]
@@ -127,7 +146,10 @@ type FrameFiles = (
     String,
     PathBuf,
     Option<PathBuf>,
-    Option<skyloc_core::camera::Intrinsics>,
+    Option<(
+        skyloc_core::camera::Intrinsics,
+        skyloc_core::camera::BrownDistortion,
+    )>,
     Option<skyloc_core::pose::Pose>,
 );
 
@@ -159,7 +181,18 @@ fn gather(args: &LocalizeArgs) -> anyhow::Result<Input> {
                 None => s.image.clone(),
             };
             let k = flight.intrinsics(f).map_err(|e| BadInput(e.to_string()))?;
-            frames.push((s.name.clone(), image, s.depth.clone(), Some(k), s.prior));
+            let dist = flight
+                .cameras
+                .get(&f.camera)
+                .map(skyloc_core::flight::FlightCamera::distortion)
+                .unwrap_or_default();
+            frames.push((
+                s.name.clone(),
+                image,
+                s.depth.clone(),
+                Some((k, dist)),
+                s.prior,
+            ));
         }
         return Ok(Input {
             frames,
@@ -177,6 +210,66 @@ fn gather(args: &LocalizeArgs) -> anyhow::Result<Input> {
         }
     }
     Ok(Input { frames, gt: None })
+}
+
+/// The ortho and DSM tiles of the matching stage: `--ortho` (else the
+/// input flight's, else the `--dsm-from` flight's ortho) over `--dsm` and
+/// `--dsm-from` (else the input flight's DSM). Empty when there is none.
+fn match_files(args: &LocalizeArgs) -> anyhow::Result<(Vec<PathBuf>, Vec<PathBuf>)> {
+    let read = |f: &Path| -> anyhow::Result<(Vec<PathBuf>, Vec<PathBuf>)> {
+        let flight = Flight::read(f).map_err(|e| BadInput(e.to_string()))?;
+        let files = |v: &[String]| v.iter().map(|d| Flight::resolve(f, d)).collect();
+        Ok((files(&flight.map.ortho), files(&flight.map.dsm)))
+    };
+    let input = match args.inputs.as_slice() {
+        [one] if one.join("flight.json").exists() => Some(read(one)?),
+        _ => None,
+    };
+    let from = args.dsm_from.as_deref().map(read).transpose()?;
+    let mut ortho = args.ortho.clone();
+    for (o, _) in input.iter().chain(&from) {
+        if ortho.is_empty() {
+            ortho.clone_from(o);
+        }
+    }
+    let mut dsm = args.dsm.clone();
+    if let Some((_, d)) = &from {
+        dsm.extend(d.iter().cloned());
+    }
+    if dsm.is_empty()
+        && let Some((_, d)) = &input
+    {
+        dsm.clone_from(d);
+    }
+    Ok((ortho, dsm))
+}
+
+/// The matching stage's map, when matching is on and the map has an ortho
+/// and a DSM (else `None`, with a note when an ortho was given).
+fn match_map(args: &LocalizeArgs) -> anyhow::Result<Option<MatchMap>> {
+    if args.no_match {
+        return Ok(None);
+    }
+    let (ortho, dsm) = match_files(args)?;
+    if ortho.is_empty() {
+        return Ok(None);
+    }
+    if dsm.is_empty() {
+        eprintln!(
+            "no DSM for the ortho (--dsm, --dsm-from or the flight's map.dsm): no matching stage"
+        );
+        return Ok(None);
+    }
+    let t = std::time::Instant::now();
+    let m = MatchMap::build(&ortho, &dsm, &skyloc_match::MapParams::default())
+        .map_err(|e| BadInput(e.to_string()))?;
+    eprintln!(
+        "matching map: {} ortho tile(s), {} keypoints ({:.1} s)",
+        m.tiles.len(),
+        m.keypoints(),
+        t.elapsed().as_secs_f64()
+    );
+    Ok(Some(m))
 }
 
 fn map_cloud(args: &LocalizeArgs) -> anyhow::Result<Option<Vec<[f64; 3]>>> {
@@ -232,6 +325,12 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
     let map = MapIndex::build(&args.map, features, size, cloud.as_deref())
         .map_err(|e| BadInput(e.to_string()))?;
     let views = load_views(&args, &retrieval.bytes, size, &map)?;
+    let matcher = match_map(&args)?;
+    if let Some(r) = args.prior_radius
+        && !(r.is_finite() && r > 0.0)
+    {
+        return Err(BadInput(format!("--prior-radius {r}: need a positive distance")).into());
+    }
     let enhancer = Enhancer::builtin(
         &opts,
         EnhanceParams {
@@ -253,6 +352,12 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
         icp: !args.no_icp,
         retrieval_altitude_m: args.altitude,
         icp_params: icp_params(&args)?,
+        matching: !args.no_match,
+        fine: skyloc_pose::fine::FineParams {
+            max_candidates: args.match_candidates,
+            ..Default::default()
+        },
+        prior_radius_m: args.prior_radius,
         ..LocalizeParams::default()
     };
     let loc = Localizer {
@@ -262,10 +367,15 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
         enhancer: Some(&enhancer),
         map: &map,
         views: views.as_ref(),
+        matcher: matcher.as_ref(),
     };
     let n = input.frames.len();
     let names: Vec<String> = input.frames.iter().map(|f| f.0.clone()).collect();
-    let key = run_key(&args, &retrieval.bytes, &map, cloud.as_deref())?;
+    let key = skyloc_pose::views::model_digest(
+        (run_key(&args, &retrieval.bytes, &map, cloud.as_deref())?
+            + &match_key(&args, matcher.as_ref())?)
+            .as_bytes(),
+    );
     let frame_keys: Vec<String> = input
         .frames
         .iter()
@@ -335,7 +445,7 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
         },
         "frames_detail": report,
     });
-    let method = method_name(&args, views.is_some());
+    let method = method_name(&args, views.is_some(), matcher.is_some());
     if let Some(gt) = &input.gt {
         let cond = args.variant.clone().unwrap_or_else(|| "day".into());
         let row = evaluate(&method, &cond, gt, &estimates)?;
@@ -394,7 +504,10 @@ fn localize_frame(
     name: &str,
     image: &Path,
     depth: Option<&Path>,
-    k: Option<skyloc_core::camera::Intrinsics>,
+    k: Option<(
+        skyloc_core::camera::Intrinsics,
+        skyloc_core::camera::BrownDistortion,
+    )>,
     prior: Option<Pose>,
 ) -> anyhow::Result<Done> {
     let img = read_rgb(image).map_err(|e| BadInput(e.to_string()))?;
@@ -408,7 +521,8 @@ fn localize_frame(
         name: name.to_owned(),
         image: img,
         depth,
-        intrinsics: k,
+        intrinsics: k.map(|k| k.0),
+        distortion: k.map(|k| k.1).unwrap_or_default(),
         prior,
     })?;
     let line = r.pose.as_ref().map(|p| {
@@ -436,6 +550,13 @@ fn localize_frame(
             "fitness": s.fitness, "rmse_m": s.rmse_m, "iterations": s.iterations,
             "points": s.points, "correction_m": s.correction_m, "accepted": s.accepted, "stop": s.stop, "seconds": s.seconds,
             "yaw_offset_deg": s.yaw_offset_deg, "hypotheses": s.hypotheses,
+        })),
+        "match": r.matched.as_ref().map(|m| json!({
+            "accepted": m.accepted, "reason": m.reason, "inliers": m.inliers, "matches": m.matches,
+            "frame_keypoints": m.frame_keypoints, "map_keypoints": m.map_keypoints,
+            "reprojection_rmse_px": finite(m.rmse_px), "position_sigma_m": finite(m.position_sigma_m),
+            "rotation_sigma_deg": finite(m.rotation_sigma_deg), "candidate": m.candidate,
+            "candidate_xy": m.candidate_xy, "tried": m.tried, "seconds": m.seconds,
         })),
         "ms_without_icp": r.ms_without_icp,
     });
@@ -531,6 +652,24 @@ fn run_key(
         ));
     }
     Ok(digest(key.as_bytes()))
+}
+
+/// The matching map's part of the run key: the ortho and DSM bytes.
+fn match_key(args: &LocalizeArgs, matcher: Option<&MatchMap>) -> anyhow::Result<String> {
+    if matcher.is_none() {
+        return Ok("match -\n".into());
+    }
+    let (ortho, dsm) = match_files(args)?;
+    let mut key = String::from("match\n");
+    for f in ortho.iter().chain(&dsm) {
+        key.push_str(&format!("{} {}\n", f.display(), file_digest(f)));
+    }
+    Ok(key)
+}
+
+/// `v` when finite (JSON has no NaN).
+fn finite(v: f64) -> Option<f64> {
+    v.is_finite().then_some(v)
 }
 
 /// The digest of one frame's inputs: its image and depth bytes.
@@ -647,9 +786,19 @@ fn load_views(
     Ok(Some(v))
 }
 
-fn method_name(a: &LocalizeArgs, views: bool) -> String {
+fn method_name(a: &LocalizeArgs, views: bool, matching: bool) -> String {
     if a.from_prior {
-        return if a.no_icp { "prior" } else { "prior + ICP" }.into();
+        let mut parts = vec!["prior".to_owned()];
+        if matching {
+            parts.push(match a.prior_radius {
+                Some(r) => format!("match within {r} m"),
+                None => "match".into(),
+            });
+        }
+        if !a.no_icp {
+            parts.push("ICP".into());
+        }
+        return parts.join(" + ");
     }
     let mut parts = Vec::new();
     if !a.no_enhance {
@@ -667,6 +816,9 @@ fn method_name(a: &LocalizeArgs, views: bool) -> String {
         } else {
             "regression in tile"
         });
+    }
+    if matching {
+        parts.push("match");
     }
     if !a.no_icp {
         parts.push("ICP");

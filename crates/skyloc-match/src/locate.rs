@@ -3,7 +3,7 @@
 //! through the map's georeference and elevation, and the frame's 6-DoF
 //! pose solved from those 2D-3D correspondences.
 
-use crate::gray::{self, Gray};
+use crate::gray;
 use crate::matcher::{Match, MatchParams, match_features_guided};
 use crate::pnp::{self, CameraPose, Correspondences, RansacParams};
 use crate::sift::{self, Features, SiftParams};
@@ -29,6 +29,8 @@ const DEFAULT_MAP_UPSCALE_BELOW: usize = 400;
 const DEFAULT_RATIO: f32 = 0.85;
 /// Default reach of the fill of missing DSM heights, DSM pixels.
 const DEFAULT_FILL_PX: usize = 16;
+/// Relative tolerance of "the same pixel size" between map tiles.
+const SAME_PIXEL_SIZE: f64 = 1e-6;
 
 /// A CRS in words: its EPSG code, else its WKT name.
 fn crs_label(c: &Crs) -> String {
@@ -45,16 +47,39 @@ pub enum Elevation {
     /// A surface model (band 0, map units, nodata honoured), in the map's
     /// CRS.
     Surface(Raster<f32>),
+    /// A surface model in tiles (each as [`Self::Surface`]): a height
+    /// comes from the first tile that has one.
+    Tiles(Vec<Raster<f32>>),
     /// A horizontal ground plane at this height.
     Constant(f64),
 }
 
 impl Elevation {
+    fn surfaces(&self) -> &[Raster<f32>] {
+        match self {
+            Self::Surface(r) => std::slice::from_ref(r),
+            Self::Tiles(t) => t,
+            Self::Constant(_) => &[],
+        }
+    }
+
     fn height_at(&self, x: f64, y: f64) -> Option<f64> {
         match self {
-            Self::Surface(r) => r.height_at(x, y),
             Self::Constant(h) => Some(*h),
+            _ => self.surfaces().iter().find_map(|r| r.height_at(x, y)),
         }
+    }
+
+    /// [`nearest_height`] in the tile whose extent holds `(x, y)`.
+    fn nearest_height(&self, x: f64, y: f64, reach: usize) -> Option<f64> {
+        self.surfaces()
+            .iter()
+            .filter(|r| {
+                r.map_bounds().is_some_and(|(lo, hi)| {
+                    (lo[0]..=hi[0]).contains(&x) && (lo[1]..=hi[1]).contains(&y)
+                })
+            })
+            .find_map(|r| nearest_height(r, x, y, reach))
     }
 }
 
@@ -140,7 +165,6 @@ pub struct MapImage {
     /// Keypoints the detector found before lifting (some fall where the
     /// elevation has no data).
     pub detected: usize,
-    gray: Gray,
 }
 
 impl MapImage {
@@ -153,7 +177,7 @@ impl MapImage {
         let geo = ortho.geo.ok_or_else(|| {
             Error::input("the map has no georeference (no GeoTIFF tags, no world file)")
         })?;
-        if let Elevation::Surface(dsm) = elevation {
+        for dsm in elevation.surfaces() {
             if let (Some(a), Some(b)) = (&ortho.crs, &dsm.crs)
                 && a.same_as(b) == Some(false)
             {
@@ -201,10 +225,9 @@ impl MapImage {
                 f64::from(kp.x) + PIXEL_CENTRE,
                 f64::from(kp.y) + PIXEL_CENTRE,
             );
-            let z = elevation.height_at(x, y).or_else(|| match elevation {
-                Elevation::Surface(dsm) => nearest_height(dsm, x, y, params.fill_missing_px),
-                Elevation::Constant(_) => None,
-            });
+            let z = elevation
+                .height_at(x, y)
+                .or_else(|| elevation.nearest_height(x, y, params.fill_missing_px));
             match z {
                 Some(z) if z.is_finite() => {
                     points.push([x, y, z]);
@@ -220,13 +243,68 @@ impl MapImage {
             crs: ortho.crs.clone(),
             size: [ortho.width, ortho.height],
             detected: found.len(),
-            gray,
         })
     }
 
-    /// The map picture as grey samples in `[0, 1]` (row-major, `size`).
-    pub fn gray_samples(&self) -> &[f32] {
-        &self.gray.data
+    /// One map picture from the keypoints of several (the tiles of one
+    /// map, at one pixel size) that lie within `reach` of `centre`
+    /// (horizontally, map units): the window a frame near `centre` is
+    /// matched against. Its georeference is north-up over the window's
+    /// keypoints, with the tiles' pixel size; keypoint pixels are
+    /// re-expressed in it.
+    ///
+    /// Errors when the tiles differ in pixel size or CRS; an empty window
+    /// when no keypoint is near.
+    pub fn window(parts: &[MapImage], centre: [f64; 2], reach: f64) -> Result<MapImage> {
+        let first = parts
+            .first()
+            .ok_or_else(|| Error::input("a map window needs at least one map tile"))?;
+        let [sx, sy] = first.geo.pixel_size();
+        for p in parts {
+            let [px, py] = p.geo.pixel_size();
+            let same = |a: f64, b: f64| (a - b).abs() <= SAME_PIXEL_SIZE * a.abs().max(b.abs());
+            if !(same(px, sx) && same(py, sy)) {
+                return Err(Error::input(format!(
+                    "map tiles at different pixel sizes ({sx} x {sy} and {px} x {py}): resample them to one"
+                )));
+            }
+            if let (Some(a), Some(b)) = (&first.crs, &p.crs)
+                && a.same_as(b) == Some(false)
+            {
+                return Err(Error::input(format!(
+                    "map tiles in different CRSs ({} and {})",
+                    crs_label(a),
+                    crs_label(b)
+                )));
+            }
+        }
+        let r2 = reach * reach;
+        let near = |q: &[f64; 3]| (q[0] - centre[0]).powi(2) + (q[1] - centre[1]).powi(2) <= r2;
+        let mut features = Features::default();
+        let mut points = Vec::new();
+        for p in parts {
+            let part = p.features.filter(|i, _| near(&p.points[i]));
+            points.extend(p.points.iter().filter(|q| near(q)).copied());
+            features.keypoints.extend(part.keypoints);
+            features.descriptors.extend(part.descriptors);
+        }
+        let (x0, y1) = (centre[0] - reach, centre[1] + reach);
+        let geo = GeoTransform::north_up(x0, y1, sx, sy);
+        for (kp, q) in features.keypoints.iter_mut().zip(&points) {
+            if let Some([c, r]) = geo.map_to_pixel(q[0], q[1]) {
+                kp.x = (c - PIXEL_CENTRE) as f32;
+                kp.y = (r - PIXEL_CENTRE) as f32;
+            }
+        }
+        let side = |s: f64| (2.0 * reach / s).ceil().max(0.0) as usize;
+        Ok(MapImage {
+            detected: features.len(),
+            features,
+            points,
+            geo,
+            crs: first.crs.clone(),
+            size: [side(sx), side(sy)],
+        })
     }
 }
 

@@ -466,6 +466,33 @@ fn refine(
     })
 }
 
+/// `atan2(y, x)` in `[0, 2 pi)` by a 9th-order minimax polynomial on the
+/// octant (largest error 1e-5 rad): orientation bins are 10 and 45 degrees
+/// wide, and libm's `atan2f` was the detector's largest single cost.
+#[inline]
+fn fast_atan2(y: f32, x: f32) -> f32 {
+    let (ax, ay) = (x.abs(), y.abs());
+    let (num, den) = if ax >= ay { (ay, ax) } else { (ax, ay) };
+    if den == 0.0 {
+        return 0.0;
+    }
+    let t = num / den;
+    let t2 = t * t;
+    let mut a = t
+        * (0.999_866
+            + t2 * (-0.330_299_5 + t2 * (0.180_141 + t2 * (-0.085_133 + t2 * 0.020_835_1))));
+    if ay > ax {
+        a = std::f32::consts::FRAC_PI_2 - a;
+    }
+    if x < 0.0 {
+        a = PI - a;
+    }
+    if y < 0.0 {
+        a = TAU - a;
+    }
+    if a >= TAU { 0.0 } else { a }
+}
+
 /// Central-difference gradient `(dx, dy)` at an inner pixel.
 #[inline]
 fn gradient(g: &Gray, x: usize, y: usize) -> (f32, f32) {
@@ -482,6 +509,9 @@ fn orientations(g: &Gray, x: f32, y: f32, sigma: f32) -> Vec<f32> {
     let (cx, cy) = (x.round() as isize, y.round() as isize);
     let mut hist = [0.0f32; ORI_BINS];
     let denom = -1.0 / (2.0 * sw * sw);
+    let weights: Vec<f32> = (0..=(2 * radius * radius) as usize)
+        .map(|r2| (r2 as f32 * denom).exp())
+        .collect();
     for dy in -radius..=radius {
         let py = cy + dy;
         if py < 1 || py >= g.height as isize - 1 {
@@ -494,8 +524,8 @@ fn orientations(g: &Gray, x: f32, y: f32, sigma: f32) -> Vec<f32> {
             }
             let (gx, gy) = gradient(g, px as usize, py as usize);
             let mag = (gx * gx + gy * gy).sqrt();
-            let wgt = (((dx * dx + dy * dy) as f32) * denom).exp();
-            let ang = gy.atan2(gx).rem_euclid(TAU);
+            let wgt = weights[(dx * dx + dy * dy) as usize];
+            let ang = fast_atan2(gy, gx);
             let bin = ((ang * ORI_BINS as f32 / TAU).round() as usize) % ORI_BINS;
             hist[bin] += wgt * mag;
         }
@@ -542,6 +572,9 @@ fn describe(g: &Gray, x: f32, y: f32, sigma: f32, angle: f32) -> [f32; DESCRIPTO
     const SIDE: usize = DESC_CELLS + 2;
     let mut hist = [0.0f32; SIDE * SIDE * (DESC_BINS + 2)];
     let (cx, cy) = (x.round() as isize, y.round() as isize);
+    let weights: Vec<f32> = (0..=(2 * radius * radius) as usize)
+        .map(|r2| (r2 as f32 / (cell * cell) * exp_scale).exp())
+        .collect();
     for i in -radius..=radius {
         let py = cy + i;
         if py < 1 || py >= g.height as isize - 1 {
@@ -563,14 +596,25 @@ fn describe(g: &Gray, x: f32, y: f32, sigma: f32, angle: f32) -> [f32; DESCRIPTO
             }
             let (gx, gy) = gradient(g, px as usize, py as usize);
             let mag = (gx * gx + gy * gy).sqrt();
-            let wgt = ((c_rot * c_rot + r_rot * r_rot) * exp_scale).exp();
-            let ori = (gy.atan2(gx) - angle).rem_euclid(TAU);
+            // The weight depends on the squared radius only (rotation keeps
+            // it): one table entry per integer i^2 + j^2.
+            let wgt = weights[(i * i + j * j) as usize];
+            let mut ori = fast_atan2(gy, gx) - angle;
+            if ori < 0.0 {
+                ori += TAU;
+            }
             let obin = ori * bins_per_rad;
-            let (r0, c0, o0) = (rbin.floor(), cbin.floor(), obin.floor());
-            let (fr, fc, fo) = (rbin - r0, cbin - c0, obin - o0);
+            // rbin, cbin > -1 and obin >= 0: truncation of the shifted value
+            // is the floor.
+            let (r1, c1, o0) = ((rbin + 1.0) as usize, (cbin + 1.0) as usize, obin as usize);
+            let (fr, fc, fo) = (
+                rbin + 1.0 - r1 as f32,
+                cbin + 1.0 - c1 as f32,
+                obin - o0 as f32,
+            );
             let v = mag * wgt;
-            let (r0, c0) = ((r0 + 1.0) as usize, (c0 + 1.0) as usize);
-            let o0 = (o0 as usize) % DESC_BINS;
+            let (r0, c0) = (r1, c1);
+            let o0 = o0 % DESC_BINS;
             for (dr, wr) in [(0, 1.0 - fr), (1, fr)] {
                 for (dc, wc) in [(0, 1.0 - fc), (1, fc)] {
                     for (dob, wo) in [(0, 1.0 - fo), (1, fo)] {
@@ -723,6 +767,21 @@ mod tests {
             repeated * 10 >= n * 8,
             "{repeated} of {n} repeated after a 90-degree turn"
         );
+    }
+
+    #[test]
+    fn fast_atan2_matches_libm() {
+        for i in 0..3600 {
+            let a = i as f32 * TAU / 3600.0;
+            for r in [1e-3f32, 1.0, 250.0] {
+                let (y, x) = (r * a.sin(), r * a.cos());
+                let want = y.atan2(x).rem_euclid(TAU);
+                let d = angle_difference(want, fast_atan2(y, x)).abs();
+                assert!(d < 2e-5, "{a}: {d}");
+                assert!((0.0..TAU).contains(&fast_atan2(y, x)));
+            }
+        }
+        assert_eq!(fast_atan2(0.0, 0.0), 0.0);
     }
 
     #[test]

@@ -112,6 +112,7 @@ fn main() -> Result<()> {
         },
         depth: Some(depth),
         intrinsics: Some(k),
+        distortion: Default::default(),
         prior: Some(pose),
     };
     let views = skyloc_pose::builtin::views()?;
@@ -170,6 +171,7 @@ fn main() -> Result<()> {
                         enhancer: Some(&enhancer),
                         map: &map,
                         views: with_views.then_some(&views),
+                        matcher: None,
                     }
                     .localize(&frame)
                 };

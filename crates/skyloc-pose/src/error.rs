@@ -14,6 +14,9 @@ pub enum Error {
     /// Low-light enhancement failed.
     #[error(transparent)]
     Enhance(#[from] skyloc_enhance::Error),
+    /// Matching or PnP failed on its inputs.
+    #[error(transparent)]
+    Match(#[from] skyloc_match::Error),
     /// Registration failed.
     #[error(transparent)]
     Icp(#[from] skyloc_icp::Error),

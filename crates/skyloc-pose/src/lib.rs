@@ -28,6 +28,7 @@ pub mod builtin;
 pub mod data;
 pub mod error;
 pub mod eval;
+pub mod fine;
 pub mod localize;
 
 pub mod model;

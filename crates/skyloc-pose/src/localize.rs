@@ -37,7 +37,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
-use skyloc_core::camera::Intrinsics;
+use skyloc_core::camera::{BrownDistortion, Intrinsics};
 use skyloc_core::pose::{Pose, Quat, Sim3};
 use skyloc_core::raster::Raster;
 use skyloc_enhance::Enhancer;
@@ -48,6 +48,7 @@ use skyloc_nn::infer::Model;
 use skyloc_nn::{Normalisation, Tensor};
 
 use crate::data::Rgb;
+use crate::fine::{FineParams, MatchMap, MatchSummary, frame_keypoints, match_frame};
 use crate::regress::PoseRegressor;
 use crate::views::{ViewEstimate, ViewIndex, ViewParams};
 use crate::{Error, Result};
@@ -170,6 +171,19 @@ pub struct LocalizeParams {
     pub prior_icp_params: IcpRefineParams,
     /// The views' estimate.
     pub view_params: ViewParams,
+    /// Camera-only fine stage (with a [`MatchMap`] and the frame's
+    /// intrinsics): the frame matched to the ortho around the coarse
+    /// candidates, the pose by PnP ([`crate::fine`]). When it finds a
+    /// pose, that pose replaces the coarse one and ICP (for frames with
+    /// depth) refines from it with the prior's small trust region.
+    pub matching: bool,
+    /// The fine stage's settings.
+    pub fine: FineParams,
+    /// With the frame's prior pose: the prior's horizontal position is
+    /// within this radius of the truth (metres, e.g. dead reckoning since
+    /// GNSS was lost). The fine stage then searches the map inside it
+    /// (the prior's position, then the retrieved tiles within reach).
+    pub prior_radius_m: Option<f64>,
 }
 
 impl Default for LocalizeParams {
@@ -188,6 +202,9 @@ impl Default for LocalizeParams {
             icp_params: IcpRefineParams::default(),
             prior_icp_params: IcpRefineParams::for_prior(),
             view_params: ViewParams::default(),
+            matching: true,
+            fine: FineParams::default(),
+            prior_radius_m: None,
         }
     }
 }
@@ -371,8 +388,11 @@ pub struct FrameInput {
     pub image: Rgb,
     /// Depth (z along the optical axis, metres), for ICP.
     pub depth: Option<Raster<f32>>,
-    /// Intrinsics of the image (for back-projecting the depth).
+    /// Intrinsics of the image (for back-projecting the depth, and for
+    /// the matching stage's PnP).
     pub intrinsics: Option<Intrinsics>,
+    /// Radial distortion of the image (zero: none).
+    pub distortion: BrownDistortion,
     /// A prior pose (used with [`LocalizeParams::coarse_from_prior`]).
     pub prior: Option<Pose>,
 }
@@ -428,7 +448,10 @@ pub struct FrameResult {
     pub view: Option<ViewEstimate>,
     /// ICP, when it ran.
     pub icp: Option<IcpSummary>,
-    /// Milliseconds of enhance + retrieve + regress (ICP excluded).
+    /// The fine matching stage, when it ran.
+    pub matched: Option<MatchSummary>,
+    /// Milliseconds of enhance + retrieve + regress + match (ICP
+    /// excluded).
     pub ms_without_icp: f64,
 }
 
@@ -447,6 +470,8 @@ pub struct Localizer<'a> {
     pub map: &'a MapIndex,
     /// Rendered views of the map (used when `params.views`).
     pub views: Option<&'a ViewIndex>,
+    /// The map's ortho keypoints (used when `params.matching`).
+    pub matcher: Option<&'a MatchMap>,
 }
 
 impl Localizer<'_> {
@@ -463,6 +488,7 @@ impl Localizer<'_> {
             coarse: None,
             view: None,
             icp: None,
+            matched: None,
             ms_without_icp: 0.0,
         };
         let mut img = frame.image.clone();
@@ -557,6 +583,16 @@ impl Localizer<'_> {
         } else {
             None
         };
+        let matched = self.fine_stage(frame, &img, coarse.as_ref(), &hits)?;
+        let coarse = match matched {
+            Some((p, summary)) => {
+                let pose = p.filter(|_| summary.accepted);
+                res.matched = Some(summary);
+                pose.or(coarse)
+            }
+            None => coarse,
+        };
+        let from_match = res.matched.as_ref().is_some_and(|m| m.accepted);
         res.ms_without_icp = t0.elapsed().as_secs_f64() * 1e3;
         let Some(coarse) = coarse else {
             res.reason = Some("neither retrieval, views nor regression is on".into());
@@ -582,7 +618,9 @@ impl Localizer<'_> {
                 res.reason = Some("ICP asked for, but the map has no cloud".into());
                 return Ok(res);
             };
-            let ip = match self.params.coarse_from_prior {
+            // From a prior or a matched pose, ICP only refines: small
+            // passes, a small trust region, its own heading.
+            let ip = match self.params.coarse_from_prior || from_match {
                 true => &self.params.prior_icp_params,
                 false => &self.params.icp_params,
             };
@@ -604,8 +642,59 @@ impl Localizer<'_> {
         if !self.params.retrieval {
             res.confidence = icp_fitness;
         }
+        if let Some(m) = res.matched.as_ref().filter(|m| m.accepted) {
+            res.confidence = m.confidence() * icp_fitness;
+        }
         res.pose = Some(pose);
         Ok(res)
+    }
+
+    /// The fine matching stage, when it is on and can run: the frame's
+    /// keypoints against the map windows around the candidates (the
+    /// prior's position within its radius; the coarse estimate; the
+    /// retrieved tiles, best first).
+    fn fine_stage(
+        &self,
+        frame: &FrameInput,
+        img: &Rgb,
+        coarse: Option<&Pose>,
+        hits: &[skyloc_features::retrieve::Hit],
+    ) -> Result<Option<(Option<Pose>, MatchSummary)>> {
+        let (true, Some(map), Some(k)) = (self.params.matching, self.matcher, &frame.intrinsics)
+        else {
+            return Ok(None);
+        };
+        let prior = match (self.params.prior_radius_m, &frame.prior) {
+            (Some(radius), Some(p)) => {
+                let c = p.camera_center();
+                Some(skyloc_match::Prior {
+                    xy: [c[0], c[1]],
+                    radius,
+                })
+            }
+            _ => None,
+        };
+        let mut candidates = Vec::new();
+        candidates.extend(prior.map(|p| p.xy));
+        if let Some(c) = coarse.map(Pose::camera_center) {
+            candidates.push([c[0], c[1]]);
+        }
+        candidates.extend(hits.iter().map(|h| self.map.tiles[h.index].centre()));
+        if let Some(p) = prior {
+            // Inside the radius only (a window reaches past its centre).
+            let reach = p.radius + self.params.fine.window_reach_m;
+            candidates.retain(|c| (c[0] - p.xy[0]).hypot(c[1] - p.xy[1]) <= reach);
+        }
+        let features = frame_keypoints(img, &self.params.fine)?;
+        match_frame(
+            &features,
+            k,
+            &frame.distortion,
+            map,
+            &candidates,
+            prior,
+            &self.params.fine,
+        )
     }
 }
 
@@ -1004,6 +1093,7 @@ mod tests {
             },
             depth: None,
             intrinsics: None,
+            distortion: Default::default(),
             prior: None,
         };
         let run = |params: LocalizeParams| {
@@ -1014,6 +1104,7 @@ mod tests {
                 enhancer: None,
                 map: &map,
                 views: None,
+                matcher: None,
             }
             .localize(&frame)
             .unwrap()
@@ -1064,6 +1155,7 @@ mod tests {
             enhancer: None,
             map: &map,
             views: None,
+            matcher: None,
         }
         .localize(&with_depth)
         .unwrap();
