@@ -126,9 +126,9 @@ fn brighton_photos_localise_from_images_alone() {
     eprintln!(
         "localised {n}/18, median {mp:.2} m / {mr:.2} deg; the map agrees better with our pose than with ODM's in {ncc_better} of {n}"
     );
-    // Measured 2026-12-22 (docs/MATCH.md): 12/18, 1.36 m, 1.16 deg.
+    // Measured 2026-12-22 (docs/MATCH.md): 12/18, 1.32 m, 0.90 deg.
     assert!(n >= 12, "{n} of 18 localised");
-    assert!(mp < 1.6 && mr < 1.5, "median {mp:.2} m, {mr:.2} deg");
+    assert!(mp < 1.5 && mr < 1.2, "median {mp:.2} m, {mr:.2} deg");
     assert!(ncc_better * 4 >= n * 3, "{ncc_better} of {n}");
 }
 
