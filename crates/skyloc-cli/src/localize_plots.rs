@@ -96,7 +96,7 @@ fn map_background(map: &Path, dir: &Path) -> anyhow::Result<(Option<Background>,
     figures::write_png(&img, &dir.join("map.png"))?;
     Ok((
         Some(Background {
-            href: "map.png".into(),
+            href: figures::jpeg_data_uri(&img)?,
             bounds,
         }),
         frame,

@@ -1237,7 +1237,7 @@ pub(crate) fn map_picture(
     let (img, bounds) = figures::mosaic(&placed, MAP_PX / longest)?;
     figures::write_png(&img, &dir.join("map.png"))?;
     Ok(Some(Background {
-        href: "map.png".into(),
+        href: figures::jpeg_data_uri(&img)?,
         bounds,
     }))
 }

@@ -58,6 +58,49 @@ impl Gray {
     }
 }
 
+/// Histogram bins of [`stretch`].
+const STRETCH_BINS: usize = 1024;
+
+/// Stretches the valid samples' `[lo, hi]` quantile range (fractions in
+/// `[0, 1]`, `lo < hi`) linearly to `[0, 1]`, clamping beyond: a dark
+/// night frame gets the contrast a daylight one has, so the detector's
+/// absolute contrast threshold finds its keypoints (descriptors are
+/// normalised and do not change under a gain). Quantiles come from a
+/// 1024-bin histogram. A frame whose range is flat is left as it is.
+pub fn stretch(g: &mut Gray, mask: &[bool], lo: f32, hi: f32) {
+    let mut hist = vec![0usize; STRETCH_BINS];
+    let mut n = 0usize;
+    for (v, &ok) in g.data.iter().zip(mask) {
+        if ok {
+            let b = ((v.clamp(0.0, 1.0) * (STRETCH_BINS - 1) as f32).round()) as usize;
+            hist[b] += 1;
+            n += 1;
+        }
+    }
+    if n == 0 {
+        return;
+    }
+    let quantile = |q: f32| -> f32 {
+        let target = (q.clamp(0.0, 1.0) * n as f32) as usize;
+        let mut acc = 0usize;
+        for (b, &c) in hist.iter().enumerate() {
+            acc += c;
+            if acc > target {
+                return b as f32 / (STRETCH_BINS - 1) as f32;
+            }
+        }
+        1.0
+    };
+    let (a, b) = (quantile(lo), quantile(hi));
+    if b - a <= 1.0 / (STRETCH_BINS - 1) as f32 {
+        return;
+    }
+    let gain = 1.0 / (b - a);
+    for v in &mut g.data {
+        *v = ((*v - a) * gain).clamp(0.0, 1.0);
+    }
+}
+
 /// The grey image of an 8-bit raster and its validity mask.
 ///
 /// One band is grey; two are grey + alpha; three are RGB; four are RGBA.
@@ -341,5 +384,26 @@ mod tests {
         assert_eq!((d.width, d.height), (8, 8));
         let r = resize(&g, 2.0);
         assert!((r.at(5, 3) - 2.25).abs() < 1e-6);
+    }
+
+    #[test]
+    fn stretch_maps_the_quantile_range_to_the_unit_range() {
+        let mut g = Gray {
+            width: 100,
+            height: 1,
+            data: (0..100).map(|i| 0.05 + 0.001 * i as f32).collect(),
+        };
+        let mask = vec![true; 100];
+        stretch(&mut g, &mask, 0.0, 1.0);
+        assert!(g.data[0] < 0.01 && g.data[99] > 0.99, "{:?}", &g.data[..3]);
+        // Monotone, and a flat frame is left alone.
+        assert!(g.data.windows(2).all(|w| w[0] <= w[1]));
+        let mut flat = Gray {
+            width: 4,
+            height: 1,
+            data: vec![0.3; 4],
+        };
+        stretch(&mut flat, &[true; 4], 0.01, 0.99);
+        assert_eq!(flat.data, vec![0.3; 4]);
     }
 }

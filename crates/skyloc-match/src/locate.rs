@@ -29,6 +29,8 @@ const DEFAULT_MAP_UPSCALE_BELOW: usize = 400;
 const DEFAULT_RATIO: f32 = 0.85;
 /// Default reach of the fill of missing DSM heights, DSM pixels.
 const DEFAULT_FILL_PX: usize = 16;
+/// Default quantiles of the frame's contrast stretch.
+const DEFAULT_STRETCH: [f32; 2] = [0.01, 0.99];
 /// Relative tolerance of "the same pixel size" between map tiles.
 const SAME_PIXEL_SIZE: f64 = 1e-6;
 
@@ -326,6 +328,10 @@ pub struct LocateParams {
     /// Frames whose longer side exceeds this are shrunk to it first
     /// (pixels; 0 never shrinks).
     pub frame_max_side: usize,
+    /// Stretch the frame's grey `[lo, hi]` quantiles to `[0, 1]` before
+    /// detection (dark or hazy frames; see [`gray::stretch`]). `None`
+    /// keeps the grey as it is.
+    pub stretch: Option<[f32; 2]>,
     /// Descriptor matching.
     pub matching: MatchParams,
     /// Robust pose.
@@ -388,6 +394,7 @@ impl Default for LocateParams {
         Self {
             sift: SiftParams::default(),
             frame_max_side: 1600,
+            stretch: Some(DEFAULT_STRETCH),
             matching: MatchParams {
                 ratio: DEFAULT_RATIO,
                 ..MatchParams::default()
@@ -761,7 +768,10 @@ impl Problem<'_> {
 /// Detect the frame's keypoints (in frame pixels, shrunk first when the
 /// frame is larger than `frame_max_side`).
 pub fn frame_features(frame: &Raster<u8>, params: &LocateParams) -> Result<Features> {
-    let (g, mask) = gray::from_raster(frame)?;
+    let (mut g, mask) = gray::from_raster(frame)?;
+    if let Some([lo, hi]) = params.stretch {
+        gray::stretch(&mut g, &mask, lo, hi);
+    }
     let long = g.width.max(g.height);
     if params.frame_max_side > 0 && long > params.frame_max_side {
         let factor = params.frame_max_side as f32 / long as f32;

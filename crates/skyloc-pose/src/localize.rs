@@ -583,7 +583,10 @@ impl Localizer<'_> {
         } else {
             None
         };
-        let matched = self.fine_stage(frame, &img, coarse.as_ref(), &hits)?;
+        // The frame as captured: skyloc-match stretches its contrast, and
+        // on the demo's night frames that matches more than the enhanced
+        // frame does (52.5 % within 5 m against 45 %, docs/MATCH.md).
+        let matched = self.fine_stage(frame, &frame.image, coarse.as_ref(), &hits)?;
         let coarse = match matched {
             Some((p, summary)) => {
                 let pose = p.filter(|_| summary.accepted);

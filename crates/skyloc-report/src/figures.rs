@@ -55,6 +55,45 @@ pub fn read_rgb(path: &Path) -> Result<RgbImage> {
         })
 }
 
+/// JPEG quality of [`jpeg_data_uri`].
+const DATA_URI_JPEG_QUALITY: u8 = 85;
+
+/// `img` as a `data:image/jpeg;base64,...` URI, for the map under an SVG
+/// plot: an SVG shown through `<img>` (as the HTML report shows its
+/// figures) loads no external file, so a picture it refers to by path is
+/// drawn as nothing.
+pub fn jpeg_data_uri(img: &RgbImage) -> Result<String> {
+    let mut bytes = Vec::new();
+    let enc = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, DATA_URI_JPEG_QUALITY);
+    img.write_with_encoder(enc).map_err(|e| Error::Image {
+        path: "data URI".into(),
+        reason: e.to_string(),
+    })?;
+    Ok(format!("data:image/jpeg;base64,{}", base64(&bytes)))
+}
+
+/// Standard base64 (RFC 4648, with padding).
+fn base64(bytes: &[u8]) -> String {
+    const ALPHABET: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    let mut out = String::with_capacity(bytes.len().div_ceil(3) * 4);
+    for chunk in bytes.chunks(3) {
+        let b = [
+            chunk[0],
+            chunk.get(1).copied().unwrap_or(0),
+            chunk.get(2).copied().unwrap_or(0),
+        ];
+        let n = (u32::from(b[0]) << 16) | (u32::from(b[1]) << 8) | u32::from(b[2]);
+        for k in 0..4 {
+            if k <= chunk.len() {
+                out.push(char::from(ALPHABET[((n >> (18 - 6 * k)) & 63) as usize]));
+            } else {
+                out.push('=');
+            }
+        }
+    }
+    out
+}
+
 /// Writes `img` as PNG via a temporary file in the same folder and a
 /// rename, so a reader never sees half a picture.
 pub fn write_png(img: &RgbImage, path: &Path) -> Result<()> {
@@ -414,5 +453,27 @@ mod match_picture_tests {
         assert!(!(0..10).any(|y| *img.get_pixel(gap_x, y) == OUTLIER_COLOUR));
         assert_eq!(*img.get_pixel(19, 0), OUTLIER_COLOUR);
         assert!(matches_picture(&left, &right, &lines, 0).is_err());
+    }
+
+    #[test]
+    fn base64_matches_rfc_4648_vectors() {
+        for (plain, coded) in [
+            ("", ""),
+            ("f", "Zg=="),
+            ("fo", "Zm8="),
+            ("foo", "Zm9v"),
+            ("foob", "Zm9vYg=="),
+            ("fooba", "Zm9vYmE="),
+            ("foobar", "Zm9vYmFy"),
+        ] {
+            assert_eq!(base64(plain.as_bytes()), coded);
+        }
+        let img = RgbImage::from_pixel(8, 8, image::Rgb([10, 200, 30]));
+        let uri = jpeg_data_uri(&img).unwrap();
+        assert!(
+            uri.starts_with("data:image/jpeg;base64,/9j/"),
+            "{}",
+            &uri[..40]
+        );
     }
 }

@@ -29,7 +29,9 @@ const SCALE_STEPS: [f64; 9] = [1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0, 200.0, 50
 /// The map picture under the tracks.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Background {
-    /// Path of the picture relative to the SVG file.
+    /// Path of the picture relative to the SVG file, or a `data:` URI
+    /// ([`crate::figures::jpeg_data_uri`]): an SVG shown through `<img>`
+    /// loads no external file, so a report's plots embed their map.
     pub href: String,
     /// The rectangle it covers, `[x0, y0, x1, y1]`.
     pub bounds: [f64; 4],
