@@ -473,7 +473,7 @@ fn localize_writes_poses_and_a_report_and_names_a_bad_map() {
     // the map) and the confidence, no error plots.
     let track = std::fs::read_to_string(plots.join("trajectory.svg")).unwrap();
     assert!(
-        track.contains("map.png") && track.contains("estimate"),
+        track.contains("href=\"data:image/jpeg;base64,") && track.contains("estimate"),
         "{track}"
     );
     assert!(!track.contains("ground truth"), "{track}");
@@ -808,9 +808,11 @@ fn report_of_a_small_flight_has_tables_figures_and_is_deterministic() {
     assert!(html.contains("<img src=\"figures/track_0.svg\""));
     let md = std::fs::read_to_string(a.join("report.md")).unwrap();
     assert!(md.contains("LumiLoc table 2 layout"), "{md}");
-    // The track plot references the map picture beside it.
+    // The track plot embeds the map picture (an SVG shown through <img>
+    // loads no external file: a reference by path would draw nothing).
     let track = std::fs::read_to_string(a.join("figures").join("track_0.svg")).unwrap();
-    assert!(track.contains("href=\"map.png\""));
+    assert!(track.contains("href=\"data:image/jpeg;base64,/9j/"));
+    assert!(!track.contains("href=\"map.png\""));
     // Same inputs, same bytes.
     report(&b);
     let b = Path::new(&b);

@@ -15,9 +15,17 @@
 //!    or without views the retrieval-only baseline: the best tile's centre
 //!    at `retrieval_altitude_m` (default: the mean training altitude of the
 //!    pose model), looking straight down, heading north.
-//! 5. **Refine** (skyloc-icp): the frame's depth back-projected with the
-//!    regressed pose, registered point-to-plane to the map cloud,
-//!    coarse to fine over `icp.max_distances`; kept when the final fitness
+//! 5. **Match** ([`crate::fine`], skyloc-match; with a [`MatchMap`] and
+//!    the frame's intrinsics): the frame as captured, contrast-stretched,
+//!    matched to the ortho's keypoints in windows around the prior's
+//!    position, the coarse estimate and the retrieved tiles (then a sweep
+//!    over the map), the pose by PnP; the pose with the most inliers
+//!    replaces the coarse one. No depth needed: the fine stage of a
+//!    camera-only drone.
+//! 6. **Refine** (skyloc-icp): the frame's depth back-projected with the
+//!    regressed (or matched) pose, registered point-to-plane to the map
+//!    cloud, coarse to fine over `icp.max_distances` (after a matched pose
+//!    with the prior's small trust region); kept when the final fitness
 //!    reaches `icp.min_fitness`.
 //!
 //! Every step can be switched off. A frame that cannot be localised gets
@@ -25,10 +33,11 @@
 //! every tile (by more than `map_margin_m`), ICP asked for without depth,
 //! intrinsics or a map cloud.
 //!
-//! **Confidence** (in `[0, 1]`): the descriptor similarity of the best of
-//! the top-`k` tiles that contains the final position (0 when none does:
-//! retrieval and regression disagree), times the ICP fitness when ICP ran.
-//! A ranking score, not a probability.
+//! **Confidence** (in `[0, 1]`): for a matched pose, its verified inliers
+//! ([`MatchSummary::confidence`]); otherwise the descriptor similarity of
+//! the best of the top-`k` tiles that contains the final position (0 when
+//! none does: retrieval and regression disagree); times the ICP fitness
+//! when ICP ran. A ranking score, not a probability.
 //!
 //! Frames: the map frame of the dataset (x east, y north, z up, metres);
 //! poses world-to-camera.
