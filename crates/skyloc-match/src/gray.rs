@@ -81,7 +81,7 @@ pub fn stretch(g: &mut Gray, mask: &[bool], lo: f32, hi: f32) {
         return;
     }
     let quantile = |q: f32| -> f32 {
-        let target = (q.clamp(0.0, 1.0) * n as f32) as usize;
+        let target = ((q.clamp(0.0, 1.0) * n as f32) as usize).min(n - 1);
         let mut acc = 0usize;
         for (b, &c) in hist.iter().enumerate() {
             acc += c;
