@@ -66,8 +66,10 @@ const STRETCH_BINS: usize = 1024;
 /// night frame gets the contrast a daylight one has, so the detector's
 /// absolute contrast threshold finds its keypoints (descriptors are
 /// normalised and do not change under a gain). Quantiles come from a
-/// 1024-bin histogram. A frame whose range is flat is left as it is.
-pub fn stretch(g: &mut Gray, mask: &[bool], lo: f32, hi: f32) {
+/// 1024-bin histogram. A frame whose quantile range is flat, or at least
+/// `max_range` wide (a well-exposed frame, left as the map is), is left
+/// as it is. Returns whether it stretched.
+pub fn stretch(g: &mut Gray, mask: &[bool], lo: f32, hi: f32, max_range: f32) -> bool {
     let mut hist = vec![0usize; STRETCH_BINS];
     let mut n = 0usize;
     for (v, &ok) in g.data.iter().zip(mask) {
@@ -78,7 +80,7 @@ pub fn stretch(g: &mut Gray, mask: &[bool], lo: f32, hi: f32) {
         }
     }
     if n == 0 {
-        return;
+        return false;
     }
     let quantile = |q: f32| -> f32 {
         let target = ((q.clamp(0.0, 1.0) * n as f32) as usize).min(n - 1);
@@ -92,13 +94,14 @@ pub fn stretch(g: &mut Gray, mask: &[bool], lo: f32, hi: f32) {
         1.0
     };
     let (a, b) = (quantile(lo), quantile(hi));
-    if b - a <= 1.0 / (STRETCH_BINS - 1) as f32 {
-        return;
+    if b - a <= 1.0 / (STRETCH_BINS - 1) as f32 || b - a >= max_range {
+        return false;
     }
     let gain = 1.0 / (b - a);
     for v in &mut g.data {
         *v = ((*v - a) * gain).clamp(0.0, 1.0);
     }
+    true
 }
 
 /// The grey image of an 8-bit raster and its validity mask.
@@ -394,7 +397,7 @@ mod tests {
             data: (0..100).map(|i| 0.05 + 0.001 * i as f32).collect(),
         };
         let mask = vec![true; 100];
-        stretch(&mut g, &mask, 0.0, 1.0);
+        assert!(stretch(&mut g, &mask, 0.0, 1.0, 0.5));
         assert!(g.data[0] < 0.01 && g.data[99] > 0.99, "{:?}", &g.data[..3]);
         // Monotone, and a flat frame is left alone.
         assert!(g.data.windows(2).all(|w| w[0] <= w[1]));
@@ -403,7 +406,16 @@ mod tests {
             height: 1,
             data: vec![0.3; 4],
         };
-        stretch(&mut flat, &[true; 4], 0.01, 0.99);
+        assert!(!stretch(&mut flat, &[true; 4], 0.01, 0.99, 0.5));
         assert_eq!(flat.data, vec![0.3; 4]);
+        // A well-exposed frame is left alone.
+        let mut wide = Gray {
+            width: 100,
+            height: 1,
+            data: (0..100).map(|i| 0.01 * i as f32).collect(),
+        };
+        let before = wide.data.clone();
+        assert!(!stretch(&mut wide, &mask, 0.01, 0.99, 0.5));
+        assert_eq!(wide.data, before);
     }
 }

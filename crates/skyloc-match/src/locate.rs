@@ -31,6 +31,10 @@ const DEFAULT_RATIO: f32 = 0.85;
 const DEFAULT_FILL_PX: usize = 16;
 /// Default quantiles of the frame's contrast stretch.
 const DEFAULT_STRETCH: [f32; 2] = [0.01, 0.99];
+/// Only frames whose quantile range is narrower than this are stretched
+/// (dark or hazy ones): stretching the well-exposed Brighton photos moved
+/// one of them from 1.1 m / 1.7 deg to 2.4 m / 4.4 deg.
+const STRETCH_BELOW_RANGE: f32 = 0.5;
 /// Relative tolerance of "the same pixel size" between map tiles.
 const SAME_PIXEL_SIZE: f64 = 1e-6;
 
@@ -329,8 +333,8 @@ pub struct LocateParams {
     /// (pixels; 0 never shrinks).
     pub frame_max_side: usize,
     /// Stretch the frame's grey `[lo, hi]` quantiles to `[0, 1]` before
-    /// detection (dark or hazy frames; see [`gray::stretch`]). `None`
-    /// keeps the grey as it is.
+    /// detection when they span less than half the range (dark or hazy
+    /// frames; see [`gray::stretch`]). `None` keeps the grey as it is.
     pub stretch: Option<[f32; 2]>,
     /// Descriptor matching.
     pub matching: MatchParams,
@@ -770,7 +774,7 @@ impl Problem<'_> {
 pub fn frame_features(frame: &Raster<u8>, params: &LocateParams) -> Result<Features> {
     let (mut g, mask) = gray::from_raster(frame)?;
     if let Some([lo, hi]) = params.stretch {
-        gray::stretch(&mut g, &mask, lo, hi);
+        gray::stretch(&mut g, &mask, lo, hi, STRETCH_BELOW_RANGE);
     }
     let long = g.width.max(g.height);
     if params.frame_max_side > 0 && long > params.frame_max_side {
