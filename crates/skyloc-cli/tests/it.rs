@@ -675,6 +675,16 @@ fn report_of_a_small_flight_has_tables_figures_and_is_deterministic() {
         "--plots",
         &plots,
     ]);
+    // The flight has an ortho and a DSM: the matching stage ran on every
+    // frame and says what it did.
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(p("poses.json")).unwrap()).unwrap();
+    for f in run["frames_detail"].as_array().unwrap() {
+        assert!(f["match"]["tried"].as_u64().unwrap() >= 1, "{f}");
+        assert!(f["match"]["accepted"].is_boolean(), "{f}");
+    }
+    let method = run["evaluation"]["method"].as_str().unwrap();
+    assert!(method.contains("match"), "{method}");
     // With the flight's ground truth: error segments in the trajectory and
     // the error plots.
     let track = std::fs::read_to_string(dir.path().join("plots/trajectory.svg")).unwrap();
