@@ -4,7 +4,7 @@
 //! pose solved from those 2D-3D correspondences.
 
 use crate::gray;
-use crate::matcher::{Match, MatchParams, match_features_guided};
+use crate::matcher::{BestTwo, Match, MatchParams, dot, match_features_guided};
 use crate::pnp::{self, CameraPose, Correspondences, RansacParams};
 use crate::sift::{self, Features, SiftParams};
 use crate::{Error, Result};
@@ -700,8 +700,7 @@ impl Problem<'_> {
             let (u, v) = (f64::from(kp.x), f64::from(kp.y));
             let (cu, cv) = ((u / cell) as isize, (v / cell) as isize);
             let da = self.features.descriptor(i);
-            let (mut best, mut best_j, mut second) =
-                (f32::NEG_INFINITY, usize::MAX, f32::NEG_INFINITY);
+            let mut top = BestTwo::NONE;
             for gy_ in cv - 1..=cv + 1 {
                 for gx_ in cu - 1..=cu + 1 {
                     if gx_ < 0 || gy_ < 0 || gx_ as usize >= cols || gy_ as usize >= rows {
@@ -714,48 +713,16 @@ impl Problem<'_> {
                         {
                             continue;
                         }
-                        let d: f32 = da
-                            .iter()
-                            .zip(self.map.features.descriptor(j))
-                            .map(|(a, b)| a * b)
-                            .sum();
-                        if d > best {
-                            second = best;
-                            best = d;
-                            best_j = j;
-                        } else if d > second {
-                            second = d;
-                        }
+                        top.offer(j, dot(da, self.map.features.descriptor(j)));
                     }
                 }
             }
-            if best_j == usize::MAX {
+            let Some(m) = top.ratio_match(i, params.guided_ratio, params.matching.max_distance)
+            else {
                 continue;
-            }
-            let d1 = (2.0 - 2.0 * best).max(0.0).sqrt();
-            let d2 = if second.is_finite() {
-                (2.0 - 2.0 * second).max(0.0).sqrt()
-            } else {
-                f32::INFINITY
-            };
-            if d2.is_finite() && d1 >= params.guided_ratio * d2 {
-                continue;
-            }
-            if d1 > params.matching.max_distance {
-                continue;
-            }
-            let m = Match {
-                query: i,
-                train: best_j,
-                distance: d1,
-                ratio: if d2.is_finite() && d2 > 0.0 {
-                    d1 / d2
-                } else {
-                    1.0
-                },
             };
             best_for_map
-                .entry(best_j)
+                .entry(m.train)
                 .and_modify(|old| {
                     if m.distance < old.distance {
                         *old = m;

@@ -1,7 +1,7 @@
 //! Descriptor matching: nearest neighbours by dot product of unit
 //! descriptors, Lowe's ratio test, and an optional mutual check.
 
-use crate::sift::{DESCRIPTOR_LEN, Features};
+use crate::sift::Features;
 use crate::{Error, Result};
 use rayon::prelude::*;
 
@@ -42,8 +42,68 @@ pub struct Match {
     pub ratio: f32,
 }
 
+/// The two most similar candidates of one query seen so far (dot products
+/// of unit descriptors) and the index of the best: what the ratio test
+/// reads. Shared by the exhaustive and the guided matcher.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct BestTwo {
+    index: usize,
+    best: f32,
+    second: f32,
+}
+
+impl BestTwo {
+    /// No candidate yet.
+    pub(crate) const NONE: Self = Self {
+        index: usize::MAX,
+        best: f32::NEG_INFINITY,
+        second: f32::NEG_INFINITY,
+    };
+
+    /// Offers candidate `j` with similarity `d`.
+    #[inline]
+    pub(crate) fn offer(&mut self, j: usize, d: f32) {
+        if d > self.best {
+            self.second = self.best;
+            self.best = d;
+            self.index = j;
+        } else if d > self.second {
+            self.second = d;
+        }
+    }
+
+    /// The match of query `query` when there is a candidate, it passes
+    /// Lowe's ratio test (nearest below `ratio` x second-nearest distance;
+    /// passed when there is no second) and lies within `max_distance`.
+    pub(crate) fn ratio_match(&self, query: usize, ratio: f32, max_distance: f32) -> Option<Match> {
+        if self.index == usize::MAX {
+            return None;
+        }
+        let d1 = distance_from_dot(self.best);
+        let d2 = if self.second.is_finite() {
+            distance_from_dot(self.second)
+        } else {
+            f32::INFINITY
+        };
+        if (d2.is_finite() && d1 >= ratio * d2) || d1 > max_distance {
+            return None;
+        }
+        Some(Match {
+            query,
+            train: self.index,
+            distance: d1,
+            ratio: if d2.is_finite() && d2 > 0.0 {
+                d1 / d2
+            } else {
+                1.0
+            },
+        })
+    }
+}
+
+/// Dot product of two descriptors.
 #[inline]
-fn dot(a: &[f32], b: &[f32]) -> f32 {
+pub(crate) fn dot(a: &[f32], b: &[f32]) -> f32 {
     // Eight partial sums let the compiler vectorise without reassociation.
     let mut acc = [0.0f32; 8];
     for (ca, cb) in a.chunks_exact(8).zip(b.chunks_exact(8)) {
@@ -59,36 +119,24 @@ fn distance_from_dot(d: f32) -> f32 {
     (2.0 - 2.0 * d).max(0.0).sqrt()
 }
 
-/// Best and second-best dot products (and the best index) of each row of
-/// `a` against the allowed columns of `b`.
+/// The best two dot products (and the best index) of each row of `a`
+/// against the allowed columns of `b`.
 fn two_nearest(
     a: &Features,
     b: &Features,
     allowed: &(dyn Fn(usize, usize) -> bool + Sync),
-) -> Vec<(usize, f32, f32)> {
+) -> Vec<BestTwo> {
     (0..a.len())
         .into_par_iter()
         .map(|i| {
             let da = a.descriptor(i);
-            let (mut best, mut best_j, mut second) =
-                (f32::NEG_INFINITY, usize::MAX, f32::NEG_INFINITY);
+            let mut top = BestTwo::NONE;
             for j in 0..b.len() {
-                if !allowed(i, j) {
-                    continue;
-                }
-                let d = dot(
-                    da,
-                    &b.descriptors[j * DESCRIPTOR_LEN..(j + 1) * DESCRIPTOR_LEN],
-                );
-                if d > best {
-                    second = best;
-                    best = d;
-                    best_j = j;
-                } else if d > second {
-                    second = d;
+                if allowed(i, j) {
+                    top.offer(j, dot(da, b.descriptor(j)));
                 }
             }
-            (best_j, best, second)
+            top
         })
         .collect()
 }
@@ -125,49 +173,23 @@ pub fn match_features_guided(
     } else {
         None
     };
-    let mut out = Vec::new();
-    for (i, &(j, best, second)) in forward.iter().enumerate() {
-        if j == usize::MAX {
-            continue;
-        }
-        let d1 = distance_from_dot(best);
-        let d2 = if second.is_finite() {
-            distance_from_dot(second)
-        } else {
-            f32::INFINITY
-        };
-        let ratio = if d2.is_finite() && d2 > 0.0 {
-            d1 / d2
-        } else {
-            1.0
-        };
-        let passes_ratio = if d2.is_finite() {
-            d1 < params.ratio * d2
-        } else {
-            true
-        };
-        if !passes_ratio || d1 > params.max_distance {
-            continue;
-        }
-        if let Some(back) = &backward
-            && back[j].0 != i
-        {
-            continue;
-        }
-        out.push(Match {
-            query: i,
-            train: j,
-            distance: d1,
-            ratio,
-        });
-    }
+    let out = forward
+        .iter()
+        .enumerate()
+        .filter_map(|(i, top)| top.ratio_match(i, params.ratio, params.max_distance))
+        .filter(|m| {
+            backward
+                .as_ref()
+                .is_none_or(|back| back[m.train].index == m.query)
+        })
+        .collect();
     Ok(out)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sift::Keypoint;
+    use crate::sift::{DESCRIPTOR_LEN, Keypoint};
 
     fn features(descs: &[[f32; 2]]) -> Features {
         let mut f = Features::default();
