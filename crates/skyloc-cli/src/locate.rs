@@ -10,7 +10,7 @@
 use crate::BadInput;
 use anyhow::Context as _;
 use clap::Args;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use skyloc_core::camera::{BrownDistortion, Intrinsics};
 use skyloc_core::fsutil;
 use skyloc_core::raster::{read_f32, read_u8};
@@ -84,37 +84,19 @@ fn parse_xy(s: &str) -> Result<[f64; 2], String> {
     Ok([x, y])
 }
 
-/// `CAMERA.json`.
-#[derive(Debug, Deserialize)]
-struct CameraFile {
-    width: u32,
-    height: u32,
-    fx: f64,
-    fy: f64,
-    cx: f64,
-    cy: f64,
-    #[serde(default)]
-    k1: f64,
-    #[serde(default)]
-    k2: f64,
-}
-
+/// `CAMERA.json`: the flight format's camera record
+/// ([`skyloc_core::flight::FlightCamera`]).
 fn read_camera(path: &Path) -> anyhow::Result<(Intrinsics, BrownDistortion)> {
     let text = fsutil::read_text(path)?;
-    let cam: CameraFile = serde_json::from_str(&text)
+    let cam: skyloc_core::flight::FlightCamera = serde_json::from_str(&text)
         .map_err(|e| BadInput(format!("{}: not a camera file ({e})", path.display())))?;
-    let k = Intrinsics::new(cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy)
+    let k = cam
+        .intrinsics()
         .map_err(|e| BadInput(format!("{}: {e}", path.display())))?;
     if !(cam.k1.is_finite() && cam.k2.is_finite()) {
         return Err(BadInput(format!("{}: k1, k2 must be finite", path.display())).into());
     }
-    Ok((
-        k,
-        BrownDistortion {
-            k1: cam.k1,
-            k2: cam.k2,
-        },
-    ))
+    Ok((k, cam.distortion()))
 }
 
 /// The written pose file.
