@@ -201,7 +201,34 @@ fn demo(out: &Path, rerun: bool) -> anyhow::Result<()> {
     // flight's ground truth; the same without the matching stage;
     // retrieval alone as the baseline row; the flight's noisy GNSS/IMU
     // priors refined by ICP alone, and searched by matching within a
-    // 300 m radius.
+    // 300 m radius; the drifted priors searched the same way, day and
+    // night.
+    // Dead-reckoning priors after GNSS loss: the flight's GNSS/IMU noise
+    // plus a drift that grows to 300 m at the last frame.
+    let drifted = out.join("priors-drift-300m.txt");
+    let drifted_s = drifted.to_string_lossy();
+    skyloc(
+        &bin,
+        &[
+            "sim", "priors", &flight_s, "-o", &drifted_s, "--drift", "300",
+        ],
+    )?;
+    let drift_run = [
+        "--from-prior",
+        "--priors",
+        &drifted_s,
+        "--prior-radius",
+        "300",
+    ];
+    let drift_night = [
+        "--variant",
+        "night",
+        "--from-prior",
+        "--priors",
+        &drifted_s,
+        "--prior-radius",
+        "300",
+    ];
     let reports = localize_runs(
         &bin,
         &out,
@@ -236,6 +263,8 @@ fn demo(out: &Path, rerun: bool) -> anyhow::Result<()> {
                 "poses-prior-match.txt",
                 &["--from-prior", "--prior-radius", "300"],
             ),
+            ("poses-drift-day.txt", &drift_run),
+            ("poses-drift-night.txt", &drift_night),
         ],
     )?;
     // One report with pictures over all of it.

@@ -15,6 +15,7 @@ use serde_json::json;
 use skyloc_core::flight::{Flight, PoseRecord};
 use skyloc_core::pose::{Pose, Quat};
 use skyloc_enhance::{EnhanceParams, Enhancer};
+use skyloc_metrics::pose::PoseFileKind;
 use skyloc_pose::data::{load_flight, read_rgb};
 use skyloc_pose::eval::{evaluate, markdown};
 use skyloc_pose::fine::MatchMap;
@@ -99,6 +100,11 @@ pub struct LocalizeArgs {
     /// stage searches the map inside this radius.
     #[arg(long, value_name = "METRES")]
     pub prior_radius: Option<f64>,
+    /// Each frame's prior from a pose file (`name qw qx qy qz tx ty tz`,
+    /// world-to-camera: a dead-reckoning log, or `skyloc sim priors`)
+    /// instead of flight.json's; every frame needs a line.
+    #[arg(long, value_name = "POSES")]
+    pub priors: Option<PathBuf>,
     /// Most map windows the matching stage tries per frame (the prior,
     /// the coarse estimate, then the retrieved tiles).
     #[arg(long, default_value_t = skyloc_pose::fine::FineParams::default().max_candidates)]
@@ -159,6 +165,27 @@ struct Input {
 }
 
 fn gather(args: &LocalizeArgs) -> anyhow::Result<Input> {
+    let mut input = gather_frames(args)?;
+    if let Some(path) = &args.priors {
+        let set = skyloc_metrics::pose::read_poses(path, PoseFileKind::WorldToCamera)?;
+        for (name, _, _, _, prior) in &mut input.frames {
+            let r = set.get(name).ok_or_else(|| {
+                BadInput(format!("{}: no prior for frame {name}", path.display()))
+            })?;
+            *prior = Some(r.pose);
+        }
+        let unused = set.len().saturating_sub(input.frames.len());
+        if unused > 0 {
+            eprintln!(
+                "warning: {}: {unused} priors name no input frame",
+                path.display()
+            );
+        }
+    }
+    Ok(input)
+}
+
+fn gather_frames(args: &LocalizeArgs) -> anyhow::Result<Input> {
     if let [one] = args.inputs.as_slice()
         && one.join("flight.json").exists()
     {
@@ -525,14 +552,10 @@ fn localize_frame(
         distortion: k.map(|k| k.1).unwrap_or_default(),
         prior,
     })?;
-    let line = r.pose.as_ref().map(|p| {
-        let q = p.rotation.to_array();
-        let t = p.translation;
-        format!(
-            "{name} {} {} {} {} {} {} {}\n",
-            q[0], q[1], q[2], q[3], t[0], t[1], t[2]
-        )
-    });
+    let line = r
+        .pose
+        .as_ref()
+        .map(|p| skyloc_metrics::pose::pose_line(name, p));
     let entry = json!({
         "name": r.name,
         "localised": r.pose.is_some(),
@@ -631,6 +654,9 @@ fn run_key(
         ] {
             key.push_str(&format!("{f} {}\n", file_digest(&d.join(f))));
         }
+    }
+    if let Some(p) = &args.priors {
+        key.push_str(&format!("priors {}\n", file_digest(p)));
     }
     if let [one] = args.inputs.as_slice() {
         key.push_str(&format!(
@@ -788,7 +814,10 @@ fn load_views(
 
 fn method_name(a: &LocalizeArgs, views: bool, matching: bool) -> String {
     if a.from_prior {
-        let mut parts = vec!["prior".to_owned()];
+        let mut parts = vec![match a.priors.as_deref().and_then(Path::file_stem) {
+            Some(stem) => format!("prior ({})", stem.to_string_lossy()),
+            None => "prior".to_owned(),
+        }];
         if matching {
             parts.push(match a.prior_radius {
                 Some(r) => format!("match within {r} m"),

@@ -21,6 +21,33 @@ pub enum SimCommand {
     /// Render a flight over a scene into a flight folder (images, depth,
     /// labels, clouds, night variants, captions, priors, map).
     Flight(FlightArgs),
+    /// Write priors for a flight's frames to a pose file (`name qw qx qy qz
+    /// tx ty tz`, for `skyloc localize --priors`): the GNSS/IMU noise model
+    /// of the simulator plus an optional dead-reckoning drift after GNSS
+    /// loss (growing linearly to `--drift` metres at the last frame).
+    Priors(PriorsArgs),
+}
+
+/// Arguments of `skyloc sim priors`.
+#[derive(Debug, Args)]
+pub struct PriorsArgs {
+    /// Flight folder (holds flight.json with the true poses and times).
+    flight: PathBuf,
+    /// Output pose file.
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Horizontal drift at the last frame, metres (0: GNSS-grade noise only).
+    #[arg(long, default_value_t = 0.0, value_name = "METRES")]
+    drift: f64,
+    /// Random-walk step of the drift direction per frame, degrees.
+    #[arg(long, default_value_t = skyloc_sim::trajectory::DEFAULT_DRIFT_HEADING_WALK_DEG)]
+    drift_walk: f64,
+    /// No GNSS/IMU noise (the drift alone moves the truth).
+    #[arg(long)]
+    no_noise: bool,
+    /// Seed of the noise and drift streams.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
 }
 
 /// Which scene: procedural (default) or a real ortho + elevation.
@@ -194,6 +221,7 @@ pub fn run(cmd: SimCommand) -> anyhow::Result<()> {
             );
         }
         SimCommand::Flight(args) => flight(args)?,
+        SimCommand::Priors(args) => priors(&args)?,
     }
     Ok(())
 }
@@ -251,5 +279,55 @@ fn flight(args: FlightArgs) -> anyhow::Result<()> {
     for (frame, reason) in summary.skipped.iter().take(5) {
         eprintln!("  skipped {frame}: {reason}");
     }
+    Ok(())
+}
+
+fn priors(args: &PriorsArgs) -> anyhow::Result<()> {
+    use skyloc_sim::trajectory::{DriftParams, PriorNoise, TrajectoryFrame};
+    let flight = skyloc_core::flight::Flight::read(&args.flight)?;
+    let mut frames = Vec::with_capacity(flight.frames.len());
+    for f in &flight.frames {
+        let pose = f.pose.pose().map_err(|e| {
+            crate::BadInput(format!(
+                "{}: frame {}: {e}",
+                args.flight.join(skyloc_core::flight::FLIGHT_FILE).display(),
+                f.name
+            ))
+        })?;
+        frames.push(TrajectoryFrame {
+            name: f.name.clone(),
+            timestamp: f.timestamp,
+            pose,
+            altitude_agl: f.height_above_ground.unwrap_or_default(),
+        });
+    }
+    let noise = if args.no_noise {
+        PriorNoise::none()
+    } else {
+        PriorNoise {
+            seed: args.seed,
+            ..PriorNoise::default()
+        }
+    };
+    let noisy = skyloc_sim::trajectory::prior_poses(&frames, &noise)?;
+    let times: Vec<f64> = frames.iter().map(|f| f.timestamp).collect();
+    let drift = DriftParams {
+        max_horizontal_m: args.drift,
+        heading_walk_deg: args.drift_walk,
+        seed: args.seed,
+    };
+    let drifted = skyloc_sim::trajectory::drift_priors(&times, &noisy, &drift)?;
+    let text: String = frames
+        .iter()
+        .zip(&drifted)
+        .map(|(f, p)| skyloc_metrics::pose::pose_line(&f.name, p))
+        .collect();
+    skyloc_core::fsutil::write_bytes_atomic(&args.output, text.as_bytes())?;
+    eprintln!(
+        "wrote {} priors (drift up to {} m) to {}",
+        frames.len(),
+        args.drift,
+        args.output.display()
+    );
     Ok(())
 }

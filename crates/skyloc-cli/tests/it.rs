@@ -645,6 +645,128 @@ fn report_rerun_without_the_feature_is_a_clear_error() {
     assert!(!dir.path().join("r").exists());
 }
 
+/// `skyloc sim priors` on a flight: without drift, the flight's own
+/// priors (same model, same seed); with `--drift 300 --no-noise`, truth
+/// moved horizontally by 300 m x (t - t0) / (t1 - t0); `localize --priors`
+/// with `--from-prior --no-icp` returns them bit for bit; a frame missing
+/// from the file is named (exit 2).
+fn sim_priors_reproduce_the_flight_and_drift_to_their_bound(flight: &str, dir: &Path) {
+    let flight_json: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(Path::new(flight).join("flight.json")).unwrap(),
+    )
+    .unwrap();
+    let frames = flight_json["frames"].as_array().unwrap();
+    let nums = |v: &serde_json::Value| -> Vec<f64> {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
+    };
+    let read = |path: &Path| -> Vec<(String, Vec<f64>)> {
+        std::fs::read_to_string(path)
+            .unwrap()
+            .lines()
+            .map(|l| {
+                let f: Vec<&str> = l.split_whitespace().collect();
+                (
+                    f[0].to_owned(),
+                    f[1..].iter().map(|v| v.parse().unwrap()).collect(),
+                )
+            })
+            .collect()
+    };
+    let centre = |v: &[f64]| {
+        let q = skyloc_core::pose::Quat::new(v[0], v[1], v[2], v[3]).unwrap();
+        skyloc_core::pose::Pose::new(q, [v[4], v[5], v[6]]).camera_center()
+    };
+    let plain = dir.join("priors.txt");
+    skyloc_ok(&["sim", "priors", flight, "-o", plain.to_str().unwrap()]);
+    let lines = read(&plain);
+    assert_eq!(lines.len(), frames.len());
+    for ((name, v), f) in lines.iter().zip(frames) {
+        assert_eq!(name, f["name"].as_str().unwrap());
+        let mut want = nums(&f["prior"]["q_wxyz"]);
+        want.extend(nums(&f["prior"]["t"]));
+        assert!(
+            v.iter().zip(&want).all(|(a, b)| (a - b).abs() < 1e-6),
+            "{name}"
+        );
+    }
+    let drifted = dir.join("drift.txt");
+    skyloc_ok(&[
+        "sim",
+        "priors",
+        flight,
+        "-o",
+        drifted.to_str().unwrap(),
+        "--drift",
+        "300",
+        "--no-noise",
+    ]);
+    let times: Vec<f64> = frames
+        .iter()
+        .map(|f| f["timestamp"].as_f64().unwrap())
+        .collect();
+    let (t0, t1) = (times[0], times[times.len() - 1]);
+    for ((name, v), (f, t)) in read(&drifted).iter().zip(frames.iter().zip(&times)) {
+        let mut truth = nums(&f["pose"]["q_wxyz"]);
+        truth.extend(nums(&f["pose"]["t"]));
+        let (a, b) = (centre(&truth), centre(v));
+        let r = (a[0] - b[0]).hypot(a[1] - b[1]);
+        assert!(
+            (r - 300.0 * (t - t0) / (t1 - t0)).abs() < 1e-6,
+            "{name}: {r}"
+        );
+        assert!((a[2] - b[2]).abs() < 1e-6);
+    }
+    // The priors file feeds localize: from the prior without ICP or
+    // matching, the output is the prior itself.
+    let out = dir.join("from-priors.txt");
+    let args = |priors: &Path| -> Vec<String> {
+        [
+            "localize",
+            flight,
+            "--map",
+            &dir.join("ds").to_string_lossy(),
+            "--from-prior",
+            "--no-icp",
+            "--no-match",
+            "--priors",
+            &priors.to_string_lossy(),
+            "-o",
+            &out.to_string_lossy(),
+        ]
+        .iter()
+        .map(|s| (*s).to_owned())
+        .collect()
+    };
+    let a = args(&drifted);
+    skyloc_ok(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(
+        std::fs::read_to_string(&out).unwrap(),
+        std::fs::read_to_string(&drifted).unwrap()
+    );
+    let short = dir.join("short.txt");
+    let text = std::fs::read_to_string(&drifted).unwrap();
+    std::fs::write(
+        &short,
+        text.lines()
+            .skip(1)
+            .map(|l| format!("{l}\n"))
+            .collect::<String>(),
+    )
+    .unwrap();
+    let a = args(&short);
+    let r = skyloc(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(r.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(
+        err.contains("short.txt") && err.contains(frames[0]["name"].as_str().unwrap()),
+        "{err}"
+    );
+}
+
 #[test]
 fn report_of_a_small_flight_has_tables_figures_and_is_deterministic() {
     let dir = tempfile::tempdir().unwrap();
@@ -662,6 +784,7 @@ fn report_of_a_small_flight_has_tables_figures_and_is_deterministic() {
         "96",
     ]);
     skyloc_ok(&["dataset", "build", &flight, "-o", &ds, "--quiet"]);
+    sim_priors_reproduce_the_flight_and_drift_to_their_bound(&flight, dir.path());
     let plots = p("plots");
     skyloc_ok(&[
         "localize",

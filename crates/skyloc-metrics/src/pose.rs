@@ -138,6 +138,15 @@ pub fn parse_poses(text: &str, path: &Path, kind: PoseFileKind) -> Result<PoseSe
     })
 }
 
+/// One world-to-camera line of a pose file, `name qw qx qy qz tx ty tz\n`,
+/// every number in Rust's shortest round-trip form, so each reads back as
+/// the same `f64` ([`parse_poses`] then renormalises the quaternion).
+pub fn pose_line(name: &str, pose: &Pose) -> String {
+    let [qw, qx, qy, qz] = pose.rotation.to_array();
+    let [tx, ty, tz] = pose.translation;
+    format!("{name} {qw} {qx} {qy} {qz} {tx} {ty} {tz}\n")
+}
+
 /// Reads a pose file (see [`parse_poses`]).
 pub fn read_poses(path: &Path, kind: PoseFileKind) -> Result<PoseSet> {
     parse_poses(&read_text(path)?, path, kind)
@@ -535,6 +544,24 @@ mod tests {
 
     fn p() -> &'static Path {
         Path::new("est.txt")
+    }
+
+    #[test]
+    fn pose_line_reads_back_bit_for_bit() {
+        let q = Quat::new(0.3, -0.1, 0.7, 0.2).unwrap();
+        let pose = Pose::new(q, [1.0 / 3.0, -2.5e-7, 123_456.789_012_345]);
+        let text = pose_line("frame_1", &pose);
+        assert!(text.ends_with('\n'));
+        let set = parse_poses(&text, p(), PoseFileKind::WorldToCamera).unwrap();
+        assert_eq!(set.records[0].name, "frame_1");
+        assert_eq!(set.records[0].pose.translation, pose.translation);
+        assert!(set.records[0].pose.rotation.angle_to(&pose.rotation) < 1e-12);
+        let numbers: Vec<f64> = text
+            .split_whitespace()
+            .skip(1)
+            .map(|s| s.parse().unwrap())
+            .collect();
+        assert_eq!(numbers[..4], pose.rotation.to_array());
     }
 
     #[test]

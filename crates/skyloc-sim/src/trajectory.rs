@@ -816,5 +816,90 @@ pub fn prior_poses(frames: &[TrajectoryFrame], noise: &PriorNoise) -> Result<Vec
     Ok(out)
 }
 
+/// Dead-reckoning drift after GNSS loss ([`drift_priors`]): a horizontal
+/// position error that grows linearly in time from 0 at the first frame to
+/// `max_horizontal_m` at the last, in a direction that wanders.
+///
+/// For frames at times `t_k` (in the order given) the offset is
+/// `D τ_k (cos ψ_k, sin ψ_k, 0)` with `D` = `max_horizontal_m`,
+/// `τ_k = (t_k - t_min) / (t_max - t_min)` (1 for a single frame or when
+/// every time is equal), `ψ_0 ~ U[0, 2π)` and
+/// `ψ_k = ψ_{k-1} + N(0, heading_walk_deg²)`: an inertial drift (a velocity
+/// error integrated over time) whose bound is the radius a user would
+/// give the matching stage. The random numbers come from
+/// `skyloc_core::rng::SplitMix64::new(seed)`: `ψ_0`, then one normal per
+/// later frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct DriftParams {
+    /// Horizontal drift at the last frame, metres.
+    pub max_horizontal_m: f64,
+    /// Random-walk step of the drift direction per frame, degrees (1 sigma).
+    pub heading_walk_deg: f64,
+    /// Seed of the drift stream.
+    pub seed: u64,
+}
+
+/// Default random-walk step of the drift direction, degrees per frame.
+pub const DEFAULT_DRIFT_HEADING_WALK_DEG: f64 = 10.0;
+
+impl Default for DriftParams {
+    fn default() -> Self {
+        Self {
+            max_horizontal_m: 0.0,
+            heading_walk_deg: DEFAULT_DRIFT_HEADING_WALK_DEG,
+            seed: 0,
+        }
+    }
+}
+
+/// `priors` (one per frame of `timestamps`, same order) moved by the
+/// dead-reckoning drift of [`DriftParams`]; the attitude is kept. Errors
+/// on a negative or non-finite drift or walk, a non-finite time, or
+/// lengths that differ.
+pub fn drift_priors(timestamps: &[f64], priors: &[Pose], drift: &DriftParams) -> Result<Vec<Pose>> {
+    for (v, what) in [
+        (drift.max_horizontal_m, "max_horizontal_m"),
+        (drift.heading_walk_deg, "heading_walk_deg"),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(Error::params(format!(
+                "prior drift {what} = {v} must be finite and >= 0"
+            )));
+        }
+    }
+    if timestamps.len() != priors.len() {
+        return Err(Error::params(format!(
+            "prior drift: {} timestamps for {} priors",
+            timestamps.len(),
+            priors.len()
+        )));
+    }
+    if let Some(t) = timestamps.iter().find(|t| !t.is_finite()) {
+        return Err(Error::params(format!(
+            "prior drift: frame time {t} is not finite"
+        )));
+    }
+    let t_min = timestamps.iter().copied().fold(f64::INFINITY, f64::min);
+    let t_max = timestamps.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let span = t_max - t_min;
+    let mut rng = skyloc_core::rng::SplitMix64::new(drift.seed);
+    let mut heading = std::f64::consts::TAU * rng.uniform();
+    let walk = drift.heading_walk_deg.to_radians();
+    let mut out = Vec::with_capacity(priors.len());
+    for (k, (t, p)) in timestamps.iter().zip(priors).enumerate() {
+        if k > 0 {
+            heading += walk * rng.normal();
+        }
+        let tau = if span > 0.0 { (t - t_min) / span } else { 1.0 };
+        let r = drift.max_horizontal_m * tau;
+        let mut c = p.camera_center();
+        c[0] += r * heading.cos();
+        c[1] += r * heading.sin();
+        out.push(Pose::from_rotation_and_center(p.rotation, c));
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests;

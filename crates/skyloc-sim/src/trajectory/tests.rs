@@ -510,3 +510,68 @@ fn zero_noise_is_truth_and_noise_is_deterministic() {
         "{lm}"
     );
 }
+
+#[test]
+fn drift_grows_linearly_to_its_bound_and_keeps_attitude() {
+    let frames = noise_frames(200);
+    let truth: Vec<Pose> = frames.iter().map(|f| f.pose).collect();
+    let times: Vec<f64> = frames.iter().map(|f| f.timestamp).collect();
+    let drift = DriftParams {
+        max_horizontal_m: 300.0,
+        seed: 3,
+        ..Default::default()
+    };
+    let out = drift_priors(&times, &truth, &drift).unwrap();
+    let (t0, t1) = (times[0], times[times.len() - 1]);
+    let mut dirs = Vec::new();
+    for ((p, q), t) in truth.iter().zip(&out).zip(&times) {
+        let (a, b) = (p.camera_center(), q.camera_center());
+        let d = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+        let r = d[0].hypot(d[1]);
+        assert!(
+            (r - 300.0 * (t - t0) / (t1 - t0)).abs() < 1e-6,
+            "{r} at {t}"
+        );
+        assert!(d[2].abs() < 1e-9);
+        assert!(p.rotation.angle_to(&q.rotation) < 1e-12);
+        if r > 1.0 {
+            dirs.push(d[1].atan2(d[0]));
+        }
+    }
+    // The direction wanders (a random walk of 10 deg per frame), never jumps.
+    let turns: Vec<f64> = dirs
+        .windows(2)
+        .map(|w| {
+            let mut a = w[1] - w[0];
+            a -= std::f64::consts::TAU * (a / std::f64::consts::TAU).round();
+            a.abs().to_degrees()
+        })
+        .collect();
+    assert!(turns.iter().any(|&a| a > 1.0));
+    assert!(turns.iter().all(|&a| a < 60.0), "{turns:?}");
+    // Deterministic; another seed, another walk.
+    assert_eq!(out, drift_priors(&times, &truth, &drift).unwrap());
+    let other = drift_priors(&times, &truth, &DriftParams { seed: 4, ..drift }).unwrap();
+    assert_ne!(out, other);
+    // Zero drift is the identity; bad parameters are named.
+    let same = drift_priors(&times, &truth, &DriftParams::default()).unwrap();
+    for (p, q) in truth.iter().zip(&same) {
+        assert!(
+            p.camera_center()
+                .iter()
+                .zip(q.camera_center())
+                .all(|(a, b)| (a - b).abs() < 1e-9)
+        );
+    }
+    let bad = DriftParams {
+        max_horizontal_m: -1.0,
+        ..drift
+    };
+    assert!(
+        drift_priors(&times, &truth, &bad)
+            .unwrap_err()
+            .to_string()
+            .contains("max_horizontal_m")
+    );
+    assert!(drift_priors(&times[1..], &truth, &drift).is_err());
+}
