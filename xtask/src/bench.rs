@@ -739,7 +739,9 @@ fn bench_match(repeat: usize, venv: &Path) -> anyhow::Result<()> {
         let out = Command::new(&exe)
             .current_dir(&root)
             .env("RAYON_NUM_THREADS", threads)
-            .args([dir_s.as_str(), repeat_s.as_str()])
+            // Both minimal solvers: P3P (the default) and the flat-ground
+            // homography.
+            .args([dir_s.as_str(), repeat_s.as_str(), "p3p,homography"])
             .output()
             .context("running the skyloc-match bench")?;
         if !out.status.success() {

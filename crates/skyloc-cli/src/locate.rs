@@ -63,6 +63,33 @@ pub struct LocateArgs {
     /// Seed of the robust estimator.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Minimal solver of the robust estimator: `p3p` (any relief),
+    /// `homography` (four points on the fitted ground plane: flat ground),
+    /// `auto` (the homography when the lifted points lie within 1 % of
+    /// their extent from a plane).
+    #[arg(long, value_enum, default_value_t = SolverArg::P3p)]
+    pub solver: SolverArg,
+}
+
+/// `--solver` values.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum SolverArg {
+    /// Grunert's P3P.
+    P3p,
+    /// Plane-to-image homography, decomposed with the intrinsics.
+    Homography,
+    /// The homography over flat ground, else P3P.
+    Auto,
+}
+
+impl From<SolverArg> for skyloc_match::MinimalSolver {
+    fn from(a: SolverArg) -> Self {
+        match a {
+            SolverArg::P3p => Self::P3p,
+            SolverArg::Homography => Self::Homography,
+            SolverArg::Auto => Self::Auto,
+        }
+    }
 }
 
 fn parse_xy(s: &str) -> Result<[f64; 2], String> {
@@ -183,6 +210,7 @@ pub fn run(args: LocateArgs) -> anyhow::Result<()> {
     params.matching.ratio = args.ratio;
     params.ransac.threshold_px = args.threshold_px;
     params.ransac.seed = args.seed;
+    params.ransac.solver = args.solver.into();
     params.prior = match (args.prior_xy, args.prior_radius) {
         (Some(xy), Some(radius)) => Some(Prior { xy, radius }),
         _ => None,

@@ -1085,6 +1085,39 @@ fn locate_a_real_photo_without_gnss_and_fail_cleanly_on_a_blank_one() {
     let d = ((c[0] - gt[0]).powi(2) + (c[1] - gt[1]).powi(2) + (c[2] - gt[2]).powi(2)).sqrt();
     assert!(d < 3.0, "{d} m from ODM's centre");
     assert!(std::fs::metadata(&png).unwrap().len() > 1000);
+    // The homography solver (four points on the fitted ground plane) finds
+    // the same photo.
+    let hpose = dir.path().join("out/pose-h.json");
+    let out = skyloc(&[
+        "locate",
+        &s(&photo),
+        "--ortho",
+        &s(&ortho),
+        "--dsm",
+        &s(&dsm),
+        "--camera",
+        &s(&cam),
+        "-o",
+        &s(&hpose),
+        "--solver",
+        "homography",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let h: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&hpose).unwrap()).unwrap();
+    assert_eq!(h["status"], "localised");
+    let hc: Vec<f64> = h["centre"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    let dh = ((hc[0] - gt[0]).powi(2) + (hc[1] - gt[1]).powi(2) + (hc[2] - gt[2]).powi(2)).sqrt();
+    assert!(dh < 3.0, "{dh} m from ODM's centre (homography)");
 
     // A blank frame: exit 0, status failed with a reason.
     let blank = dir.path().join("blank.png");

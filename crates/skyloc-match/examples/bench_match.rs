@@ -20,7 +20,9 @@ use skyloc_core::raster::{GeoTransform, Raster, read_f32, read_u8};
 use skyloc_core::testing::shared_data;
 use skyloc_dataset::inputs::odm::{OdmParams, OdmSurvey};
 use skyloc_match::testing::render_flat;
-use skyloc_match::{Elevation, LocateParams, MapImage, MapParams, frame_features, locate_features};
+use skyloc_match::{
+    Elevation, LocateParams, MapImage, MapParams, MinimalSolver, frame_features, locate_features,
+};
 use skyloc_metrics::pose::{position_error, rotation_error_deg};
 use std::path::Path;
 use std::time::Instant;
@@ -98,7 +100,7 @@ fn pose_json(p: &Pose) -> serde_json::Value {
     serde_json::json!({"centre": p.camera_center(), "r": p.rotation_matrix()})
 }
 
-fn autzen(out: &Path, repeat: usize) -> Option<serde_json::Value> {
+fn autzen(out: &Path, repeat: usize, solver: MinimalSolver) -> Option<serde_json::Value> {
     let dir = shared_data("autzen")?;
     let ortho = read_u8(dir.join("autzen.jpg")).unwrap();
     let (c0, r0) = ((ortho.width - CROP) / 2, (ortho.height - CROP) / 2);
@@ -123,7 +125,8 @@ fn autzen(out: &Path, repeat: usize) -> Option<serde_json::Value> {
         &map.geo.unwrap(),
     )
     .unwrap();
-    let params = LocateParams::default();
+    let mut params = LocateParams::default();
+    params.ransac.solver = solver;
     let (mut t_map, mut t_det, mut t_pose) = (Vec::new(), Vec::new(), Vec::new());
     let mut last = None;
     for _ in 0..repeat {
@@ -146,7 +149,7 @@ fn autzen(out: &Path, repeat: usize) -> Option<serde_json::Value> {
     let (tm, td, tp) = (median(t_map), median(t_det), median(t_pose));
     println!(
         "{}",
-        serde_json::json!({"impl": "skyloc", "case": "autzen", "threads": threads(), "map_ms": tm, "frame_detect_ms": td,
+        serde_json::json!({"impl": label(solver), "case": "autzen", "threads": threads(), "map_ms": tm, "frame_detect_ms": td,
             "match_pose_ms": tp, "frame_ms": td + tp, "total_ms": tm + td + tp, "localised": format!("{}/1", u8::from(r.pose.is_some())),
             "inliers": r.inliers, "median_error": e, "median_deg": a, "units": "ft"})
     );
@@ -156,7 +159,7 @@ fn autzen(out: &Path, repeat: usize) -> Option<serde_json::Value> {
     }))
 }
 
-fn brighton(out: &Path, repeat: usize) -> Option<serde_json::Value> {
+fn brighton(out: &Path, repeat: usize, solver: MinimalSolver) -> Option<serde_json::Value> {
     let dir = shared_data("brighton")?;
     let (flight, _) = OdmSurvey::open(&dir, &OdmParams::default()).unwrap();
     let ortho = read_u8(&flight.map.ortho[0]).unwrap();
@@ -168,7 +171,8 @@ fn brighton(out: &Path, repeat: usize) -> Option<serde_json::Value> {
         .flat_map(|z| (if dsm.is_valid(*z) { *z } else { f32::NAN }).to_le_bytes())
         .collect();
     std::fs::write(out.join("brighton_dsm.f32"), raw).unwrap();
-    let params = LocateParams::default();
+    let mut params = LocateParams::default();
+    params.ransac.solver = solver;
     let (mut t_map, mut t_frame, mut errs, mut rots) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut localised = 0;
@@ -204,7 +208,7 @@ fn brighton(out: &Path, repeat: usize) -> Option<serde_json::Value> {
     let n = flight.frames.len();
     println!(
         "{}",
-        serde_json::json!({"impl": "skyloc", "case": "brighton", "threads": threads(), "map_ms": median(t_map),
+        serde_json::json!({"impl": label(solver), "case": "brighton", "threads": threads(), "map_ms": median(t_map),
             "frame_ms": median(t_frame), "localised": format!("{localised}/{n}"),
             "median_error": median(errs), "median_deg": median(rots), "units": "m"})
     );
@@ -215,15 +219,47 @@ fn brighton(out: &Path, repeat: usize) -> Option<serde_json::Value> {
     }))
 }
 
+/// The implementation's name in the table: plain `skyloc` for the default
+/// solver.
+fn label(solver: MinimalSolver) -> String {
+    match solver {
+        MinimalSolver::P3p => "skyloc".into(),
+        MinimalSolver::Homography => "skyloc (homography)".into(),
+        MinimalSolver::Auto => "skyloc (auto solver)".into(),
+    }
+}
+
+/// Arguments: output folder, repeats, solvers (comma list of p3p,
+/// homography, auto; default p3p).
 fn main() {
     let mut args = std::env::args().skip(1);
     let out = std::path::PathBuf::from(args.next().unwrap_or_else(|| "target/match-bench".into()));
     let repeat: usize = args.next().map_or(3, |s| s.parse().expect("REPEAT"));
+    let solvers: Vec<MinimalSolver> = args.next().map_or_else(
+        || vec![MinimalSolver::P3p],
+        |s| {
+            s.split(',')
+                .map(|w| {
+                    serde_json::from_value(serde_json::json!(w))
+                        .expect("SOLVERS: p3p,homography,auto")
+                })
+                .collect()
+        },
+    );
     std::fs::create_dir_all(&out).unwrap();
-    let cases: Vec<serde_json::Value> = [autzen(&out, repeat), brighton(&out, repeat)]
+    let mut cases: Vec<serde_json::Value> = Vec::new();
+    for (i, solver) in solvers.iter().enumerate() {
+        let these: Vec<serde_json::Value> = [
+            autzen(&out, repeat, *solver),
+            brighton(&out, repeat, *solver),
+        ]
         .into_iter()
         .flatten()
         .collect();
+        if i == 0 {
+            cases = these;
+        }
+    }
     let text = serde_json::to_string_pretty(&serde_json::json!({"cases": cases})).unwrap();
     std::fs::write(out.join("cases.json"), text).unwrap();
 }

@@ -34,5 +34,5 @@ pub use locate::{
     MapParams, Prior, frame_features, locate, locate_features,
 };
 pub use matcher::{Match, MatchParams, match_features, match_features_guided};
-pub use pnp::{RansacParams, p3p};
+pub use pnp::{MinimalSolver, RansacParams, p3p};
 pub use sift::{DESCRIPTOR_LEN, Features, Keypoint, SiftParams};

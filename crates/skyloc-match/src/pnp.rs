@@ -1,7 +1,11 @@
 //! Camera pose from 2D-3D correspondences: Grunert's P3P (the quartic
 //! built by polynomial elimination, solved for all its real roots) inside
 //! a locally optimised MSAC, then Levenberg-Marquardt on the reprojection
-//! error with a Huber kernel, and the covariance of the result.
+//! error with a Huber kernel, and the covariance of the result. For flat
+//! ground a second minimal solver ([`MinimalSolver::Homography`]) draws
+//! four points, fits the plane-to-image homography (DLT) on the ground
+//! plane fitted to all world points and decomposes it with the known
+//! intrinsics: one hypothesis per sample instead of up to four.
 //!
 //! Observations are **undistorted normalised** image coordinates
 //! (`x / z`, `y / z` in the camera frame); errors are measured in pixels
@@ -26,6 +30,12 @@ const LM_SHRINK: f64 = 0.3;
 const LM_TOLERANCE: f64 = 1e-10;
 /// Samples drawn before a degenerate draw is given up on.
 const MAX_DRAWS_PER_ITERATION: usize = 20;
+/// [`MinimalSolver::Auto`] takes the homography when the world points'
+/// RMS distance from their fitted plane is below this fraction of their
+/// extent.
+pub const PLANAR_REL: f64 = 0.01;
+/// Smallest pivot of the dense solvers.
+const MIN_PIVOT: f64 = 1e-300;
 
 type V3 = [f64; 3];
 
@@ -277,6 +287,130 @@ fn absolute_orientation(cam: &[V3; 3], world: &[V3; 3]) -> Option<CameraPose> {
     })
 }
 
+/// The minimal solver inside the RANSAC loop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MinimalSolver {
+    /// Grunert's P3P on three points: any scene.
+    #[default]
+    P3p,
+    /// Four points on the ground plane fitted to all world points: a DLT
+    /// homography decomposed with the known intrinsics (flat ground).
+    Homography,
+    /// The homography when the world points lie within [`PLANAR_REL`] of
+    /// their fitted plane, else P3P.
+    Auto,
+}
+
+/// A plane `z = a x + b y + c` fitted to world points: its origin (at the
+/// points' centroid), an orthonormal basis `(e1, e2, n)` with `n` the
+/// upward normal, and the RMS vertical residual.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct GroundPlane {
+    origin: V3,
+    e1: V3,
+    e2: V3,
+    n: V3,
+    rms: f64,
+}
+
+impl GroundPlane {
+    /// Least-squares fit; `None` for fewer than three points or points on
+    /// a vertical line or plane.
+    fn fit(points: &[V3]) -> Option<Self> {
+        if points.len() < 3 {
+            return None;
+        }
+        let inv = 1.0 / points.len() as f64;
+        let mean = points
+            .iter()
+            .fold([0.0; 3], |m, p| add(m, *p))
+            .map(|v| v * inv);
+        let (mut sxx, mut sxy, mut syy, mut sxz, mut syz) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for p in points {
+            let d = sub(*p, mean);
+            sxx += d[0] * d[0];
+            sxy += d[0] * d[1];
+            syy += d[1] * d[1];
+            sxz += d[0] * d[2];
+            syz += d[1] * d[2];
+        }
+        let [a, b] = solve_n([[sxx, sxy], [sxy, syy]], [sxz, syz])?;
+        let rms = (points
+            .iter()
+            .map(|p| {
+                let d = sub(*p, mean);
+                let r = d[2] - a * d[0] - b * d[1];
+                r * r
+            })
+            .sum::<f64>()
+            * inv)
+            .sqrt();
+        let e1 = unit([1.0, 0.0, a])?;
+        let n = unit([-a, -b, 1.0])?;
+        let e2 = cross(n, e1);
+        Some(Self {
+            origin: mean,
+            e1,
+            e2,
+            n,
+            rms,
+        })
+    }
+
+    /// Plane coordinates of `x` (divided by `span`).
+    fn coords(&self, x: V3, span: f64) -> [f64; 2] {
+        let d = sub(x, self.origin);
+        [dot(d, self.e1) / span, dot(d, self.e2) / span]
+    }
+}
+
+/// Camera from four plane points (`uv`, plane coordinates divided by
+/// `span`) and their normalised image points: the DLT homography with
+/// `h33 = 1`, decomposed as `H = λ [s R e1, s R e2, R (o - C)]` (`s` =
+/// `span`), the
+/// rotation projected onto SO(3). `None` when the system is singular or
+/// the plane would lie behind the camera.
+fn homography_pose(
+    uv: [[f64; 2]; 4],
+    img: [[f64; 2]; 4],
+    plane: &GroundPlane,
+    span: f64,
+) -> Option<CameraPose> {
+    let mut a = [[0.0; 8]; 8];
+    let mut b = [0.0; 8];
+    for (k, ([u, v], [x, y])) in uv.iter().zip(img).enumerate() {
+        a[2 * k] = [*u, *v, 1.0, 0.0, 0.0, 0.0, -x * u, -x * v];
+        b[2 * k] = x;
+        a[2 * k + 1] = [0.0, 0.0, 0.0, *u, *v, 1.0, -y * u, -y * v];
+        b[2 * k + 1] = y;
+    }
+    let h = solve_n(a, b)?;
+    let c1 = [h[0], h[3], h[6]];
+    let c2 = [h[1], h[4], h[7]];
+    let c3 = [h[2], h[5], 1.0];
+    // The plane's origin is in front of the camera: R (o - C) has z > 0.
+    let k = 0.5 * (norm(c1) + norm(c2));
+    if !(k.is_finite() && k > 0.0) {
+        return None;
+    }
+    let k = if c3[2] < 0.0 { -k } else { k };
+    let ra = scale(c1, 1.0 / k);
+    let rb = scale(c2, 1.0 / k);
+    let rn = cross(ra, rb);
+    // M = [R e1, R e2, R n] (columns) = R E, so R = M E^T.
+    let m = from_columns(ra, rb, rn);
+    let e = from_columns(plane.e1, plane.e2, plane.n);
+    let r_lin = mat_mul(&m, &transpose(&e));
+    let r = Quat::from_matrix_nearest(&r_lin).ok()?.to_rotation_matrix();
+    let lambda = k / span;
+    let oc = mat_vec(&transpose(&r), scale(c3, 1.0 / lambda));
+    Some(CameraPose {
+        r,
+        c: sub(plane.origin, oc),
+    })
+}
+
 /// Settings of [`solve`].
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RansacParams {
@@ -292,6 +426,9 @@ pub struct RansacParams {
     pub huber_px: f64,
     /// Levenberg-Marquardt iterations of each refinement.
     pub refine_iterations: usize,
+    /// The minimal solver.
+    #[serde(default)]
+    pub solver: MinimalSolver,
 }
 
 impl Default for RansacParams {
@@ -303,6 +440,7 @@ impl Default for RansacParams {
             seed: 0,
             huber_px: 2.0,
             refine_iterations: 30,
+            solver: MinimalSolver::P3p,
         }
     }
 }
@@ -396,17 +534,17 @@ fn inlier_flags(cam: &CameraPose, c: &Correspondences, th2: f64) -> Vec<bool> {
         .collect()
 }
 
-/// Solve `a x = b` (6 x 6) by Gaussian elimination with partial pivoting.
-fn solve6(mut a: [[f64; 6]; 6], mut b: [f64; 6]) -> Option<[f64; 6]> {
-    for col in 0..6 {
-        let piv = (col..6).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
-        if a[piv][col].abs() < 1e-300 {
+/// Solve `a x = b` (N x N) by Gaussian elimination with partial pivoting.
+fn solve_n<const N: usize>(mut a: [[f64; N]; N], mut b: [f64; N]) -> Option<[f64; N]> {
+    for col in 0..N {
+        let piv = (col..N).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
+        if a[piv][col].abs() < MIN_PIVOT {
             return None;
         }
         a.swap(col, piv);
         b.swap(col, piv);
         let (pivot, pb) = (a[col], b[col]);
-        for row in col + 1..6 {
+        for row in col + 1..N {
             let f = a[row][col] / pivot[col];
             for (x, p) in a[row][col..].iter_mut().zip(&pivot[col..]) {
                 *x -= f * p;
@@ -414,12 +552,16 @@ fn solve6(mut a: [[f64; 6]; 6], mut b: [f64; 6]) -> Option<[f64; 6]> {
             b[row] -= f * pb;
         }
     }
-    let mut x = [0.0; 6];
-    for row in (0..6).rev() {
-        let s: f64 = (row + 1..6).map(|k| a[row][k] * x[k]).sum();
+    let mut x = [0.0; N];
+    for row in (0..N).rev() {
+        let s: f64 = (row + 1..N).map(|k| a[row][k] * x[k]).sum();
         x[row] = (b[row] - s) / a[row][row];
     }
     x.iter().all(|v| v.is_finite()).then_some(x)
+}
+
+fn solve6(a: [[f64; 6]; 6], b: [f64; 6]) -> Option<[f64; 6]> {
+    solve_n(a, b)
 }
 
 /// Normal equations of the Huber-weighted reprojection error at `cam`
@@ -583,18 +725,48 @@ pub fn solve(
         norm(sub(hi, lo)).max(f64::MIN_POSITIVE)
     };
     let th2 = params.threshold_px * params.threshold_px;
+    let plane = match params.solver {
+        MinimalSolver::P3p => None,
+        MinimalSolver::Homography => {
+            Some(GroundPlane::fit(c.points).ok_or_else(|| {
+                Error::input("homography solver: no ground plane fits the points")
+            })?)
+        }
+        MinimalSolver::Auto => GroundPlane::fit(c.points).filter(|p| p.rms < PLANAR_REL * extent),
+    };
+    let uv: Vec<[f64; 2]> = plane
+        .as_ref()
+        .map(|p| c.points.iter().map(|x| p.coords(*x, extent)).collect())
+        .unwrap_or_default();
+    let sample_size = if plane.is_some() { 4 } else { 3 };
     let mut rng = SplitMix64::new(params.seed);
     let mut best: Option<(f64, usize, CameraPose)> = None;
     let mut needed = params.max_iterations;
     let mut it = 0;
     while it < needed.min(params.max_iterations) {
         it += 1;
-        let Some(idx) = draw(&mut rng, n, c.points, extent) else {
-            continue;
+        let hypotheses = match &plane {
+            Some(p) => {
+                let Some(idx) = draw_planar(&mut rng, &uv) else {
+                    continue;
+                };
+                homography_pose(
+                    idx.map(|i| uv[i]),
+                    idx.map(|i| c.observations[i]),
+                    p,
+                    extent,
+                )
+                .into_iter()
+                .collect::<Vec<_>>()
+            }
+            None => {
+                let Some(idx) = draw(&mut rng, n, c.points, extent) else {
+                    continue;
+                };
+                p3p(idx.map(|i| bearings[i]), idx.map(|i| c.points[i]))
+            }
         };
-        let f = idx.map(|i| bearings[i]);
-        let x = idx.map(|i| c.points[i]);
-        for cam in p3p(f, x) {
+        for cam in hypotheses {
             if !accept(&cam) {
                 continue;
             }
@@ -620,7 +792,7 @@ pub fn solve(
             }
             let w = cand.1 as f64 / n as f64;
             best = Some(cand);
-            needed = iterations_needed(w, params.confidence, params.max_iterations);
+            needed = iterations_needed(w, sample_size, params.confidence, params.max_iterations);
         }
     }
     let Some((_, count, cam)) = best else {
@@ -666,8 +838,8 @@ pub fn solve(
     }))
 }
 
-fn iterations_needed(inlier_ratio: f64, confidence: f64, max: usize) -> usize {
-    let p_good = inlier_ratio.powi(3);
+fn iterations_needed(inlier_ratio: f64, sample_size: i32, confidence: f64, max: usize) -> usize {
+    let p_good = inlier_ratio.powi(sample_size);
     if p_good >= 1.0 {
         return 1;
     }
@@ -694,6 +866,29 @@ fn draw(rng: &mut SplitMix64, n: usize, points: &[[f64; 3]], extent: f64) -> Opt
         let area = norm(cross(sub(points[b], points[a]), sub(points[c], points[a])));
         if area > DEGENERATE_REL * extent * extent {
             return Some([a, b, c]);
+        }
+    }
+    None
+}
+
+/// Four distinct indices of plane points no three of which are collinear.
+fn draw_planar(rng: &mut SplitMix64, uv: &[[f64; 2]]) -> Option<[usize; 4]> {
+    let n = uv.len();
+    let area = |a: [f64; 2], b: [f64; 2], c: [f64; 2]| {
+        ((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])).abs()
+    };
+    for _ in 0..MAX_DRAWS_PER_ITERATION {
+        let idx = [rng.below(n), rng.below(n), rng.below(n), rng.below(n)];
+        let distinct = (0..4).all(|i| (i + 1..4).all(|j| idx[i] != idx[j]));
+        if !distinct {
+            continue;
+        }
+        let p = idx.map(|i| uv[i]);
+        let ok = [[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]]
+            .iter()
+            .all(|t| area(p[t[0]], p[t[1]], p[t[2]]) > DEGENERATE_REL);
+        if ok {
+            return Some(idx);
         }
     }
     None
@@ -739,6 +934,114 @@ mod tests {
         let m = mat_mul(a, &transpose(b));
         let tr = m[0][0] + m[1][1] + m[2][2];
         ((tr - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees()
+    }
+
+    /// Points on a tilted plane `z = 0.05 x - 0.02 y + 12` seen by `cam`.
+    fn flat_scene(rng: &mut SplitMix64, cam: &CameraPose, n: usize) -> (Vec<[f64; 2]>, Vec<V3>) {
+        let mut obs = Vec::new();
+        let mut pts = Vec::new();
+        while obs.len() < n {
+            let (x, y) = (
+                cam.c[0] + rng.normal() * 60.0,
+                cam.c[1] + rng.normal() * 60.0,
+            );
+            let p3 = [x, y, 0.05 * x - 0.02 * y + 12.0];
+            let p = cam.to_camera(p3);
+            if p[2] > 1.0 && (p[0] / p[2]).abs() < 0.8 && (p[1] / p[2]).abs() < 0.6 {
+                obs.push([p[0] / p[2], p[1] / p[2]]);
+                pts.push(p3);
+            }
+        }
+        (obs, pts)
+    }
+
+    #[test]
+    fn homography_recovers_cameras_over_flat_ground_exactly() {
+        let mut rng = SplitMix64::new(21);
+        for _ in 0..100 {
+            let cam = random_camera(&mut rng);
+            let (obs, pts) = flat_scene(&mut rng, &cam, 40);
+            let plane = GroundPlane::fit(&pts).unwrap();
+            assert!(plane.rms < 1e-9, "{}", plane.rms);
+            assert!(
+                (dot(plane.n, [0.0, 0.0, 1.0]) - 1.0 / (1.0f64 + 0.0025 + 0.0004).sqrt()).abs()
+                    < 1e-12
+            );
+            let span = 100.0;
+            let uv: Vec<[f64; 2]> = pts.iter().map(|x| plane.coords(*x, span)).collect();
+            let idx = draw_planar(&mut rng, &uv).unwrap();
+            let got =
+                homography_pose(idx.map(|i| uv[i]), idx.map(|i| obs[i]), &plane, span).unwrap();
+            assert!(
+                rot_err_deg(&got.r, &cam.r) < 1e-4,
+                "{}",
+                rot_err_deg(&got.r, &cam.r)
+            );
+            assert!(norm(sub(got.c, cam.c)) < 1e-4, "{:?} vs {:?}", got.c, cam.c);
+        }
+        // Points on a vertical line fit no plane.
+        assert!(GroundPlane::fit(&[[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 2.0]]).is_none());
+    }
+
+    #[test]
+    fn homography_ransac_over_flat_ground_equals_p3p_and_auto_chooses_by_flatness() {
+        let mut rng = SplitMix64::new(8);
+        let cam = random_camera(&mut rng);
+        let (mut obs, pts) = flat_scene(&mut rng, &cam, 300);
+        let focal = [800.0, 800.0];
+        for (i, o) in obs.iter_mut().enumerate() {
+            if i % 5 < 3 {
+                *o = [rng.uniform() * 1.6 - 0.8, rng.uniform() * 1.2 - 0.6];
+            } else {
+                o[0] += rng.normal() / focal[0];
+                o[1] += rng.normal() / focal[1];
+            }
+        }
+        let c = Correspondences {
+            observations: &obs,
+            points: &pts,
+            focal,
+        };
+        let run = |solver| {
+            let p = RansacParams {
+                solver,
+                ..RansacParams::default()
+            };
+            solve(&c, &p, &|_| true).unwrap().unwrap()
+        };
+        let (h, p3, auto) = (
+            run(MinimalSolver::Homography),
+            run(MinimalSolver::P3p),
+            run(MinimalSolver::Auto),
+        );
+        for r in [&h, &p3] {
+            assert!((115..=125).contains(&r.inlier_count), "{}", r.inlier_count);
+            assert!(norm(sub(r.camera.c, cam.c)) < 0.5);
+            assert!(rot_err_deg(&r.camera.r, &cam.r) < 0.1);
+        }
+        // Same inliers, same refined optimum.
+        assert_eq!(h.inliers, p3.inliers);
+        assert!(norm(sub(h.camera.c, p3.camera.c)) < 1e-6);
+        // Flat: Auto is the homography (same draws, same answer).
+        assert_eq!(auto, h);
+        // Relief of 20 m over ~100 m: Auto falls back to P3P.
+        let (obs3, pts3) = scene(&mut rng, &cam, 100);
+        let c3 = Correspondences {
+            observations: &obs3,
+            points: &pts3,
+            focal,
+        };
+        let run3 = |solver| {
+            let p = RansacParams {
+                solver,
+                ..RansacParams::default()
+            };
+            solve(&c3, &p, &|_| true).unwrap().unwrap()
+        };
+        assert_eq!(run3(MinimalSolver::Auto), run3(MinimalSolver::P3p));
+        // Homography on relief still converges: LO refines in 3D.
+        let hr = run3(MinimalSolver::Homography);
+        assert!(norm(sub(hr.camera.c, cam.c)) < 1e-3, "{:?}", hr.camera.c);
     }
 
     #[test]
