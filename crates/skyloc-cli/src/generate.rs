@@ -14,6 +14,15 @@ const MAX_POINTS: usize = 200_000_000;
 
 #[derive(Debug, Subcommand)]
 pub enum GenerateCommand {
+    /// The reference keypoint network of the matching stage's learned
+    /// plug-in (Harris corners + 3x3x8 gradient histograms, built by hand,
+    /// the `keypoints` contract of docs/MATCH.md), as ONNX: a template for
+    /// `--keypoint-model` and a test of the path.
+    KeypointModel {
+        /// Output ONNX file.
+        #[arg(short, long)]
+        output: PathBuf,
+    },
     /// A seeded synthetic aerial-LiDAR-like cloud: rolling terrain with flat
     /// roofed buildings and trees, coloured, with intensity and ASPRS classes.
     Cloud {
@@ -57,6 +66,16 @@ const MAX_DSM_SIZE: usize = 16_384;
 
 pub fn run(cmd: GenerateCommand) -> anyhow::Result<()> {
     match cmd {
+        GenerateCommand::KeypointModel { output } => {
+            let graph = skyloc_match::learned::reference_graph()?;
+            skyloc_nn::onnx::write_onnx(&graph, &output)?;
+            eprintln!(
+                "wrote the {} keypoint network ({} parameters) to {}",
+                skyloc_match::learned::REFERENCE_ARCHITECTURE,
+                graph.param_count(),
+                output.display()
+            );
+        }
         GenerateCommand::Cloud {
             output,
             points,

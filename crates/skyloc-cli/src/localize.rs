@@ -105,6 +105,11 @@ pub struct LocalizeArgs {
     /// instead of flight.json's; every frame needs a line.
     #[arg(long, value_name = "POSES")]
     pub priors: Option<PathBuf>,
+    /// A keypoint network (ONNX, the `keypoints` contract of
+    /// docs/MATCH.md) for the matching stage instead of SIFT, on the map
+    /// and the frames.
+    #[arg(long, value_name = "MODEL.onnx")]
+    pub keypoint_model: Option<PathBuf>,
     /// Most map windows the matching stage tries per frame (the prior,
     /// the coarse estimate, then the retrieved tiles).
     #[arg(long, default_value_t = skyloc_pose::fine::FineParams::default().max_candidates)]
@@ -288,7 +293,20 @@ fn match_map(args: &LocalizeArgs) -> anyhow::Result<Option<MatchMap>> {
         return Ok(None);
     }
     let t = std::time::Instant::now();
-    let m = MatchMap::build(&ortho, &dsm, &skyloc_match::MapParams::default())
+    let detector = args
+        .keypoint_model
+        .as_deref()
+        .map(|m| -> anyhow::Result<skyloc_pose::fine::SharedDetector> {
+            let d = skyloc_match::learned::LearnedDetector::load(
+                m,
+                &skyloc_nn::InferOptions::default(),
+                skyloc_match::learned::LearnedParams::default(),
+            )
+            .map_err(|e| BadInput(format!("{}: {e}", m.display())))?;
+            Ok(std::sync::Arc::new(d))
+        })
+        .transpose()?;
+    let m = MatchMap::build_with(&ortho, &dsm, &skyloc_match::MapParams::default(), detector)
         .map_err(|e| BadInput(e.to_string()))?;
     eprintln!(
         "matching map: {} ortho tile(s), {} keypoints ({:.1} s)",
@@ -686,7 +704,10 @@ fn match_key(args: &LocalizeArgs, matcher: Option<&MatchMap>) -> anyhow::Result<
         return Ok("match -\n".into());
     }
     let (ortho, dsm) = match_files(args)?;
-    let mut key = String::from("match\n");
+    let mut key = format!(
+        "match\ndetector {}\n",
+        matcher.map_or_else(String::new, MatchMap::detector_label)
+    );
     for f in ortho.iter().chain(&dsm) {
         key.push_str(&format!("{} {}\n", f.display(), file_digest(f)));
     }

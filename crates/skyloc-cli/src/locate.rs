@@ -14,7 +14,10 @@ use serde::Serialize;
 use skyloc_core::camera::{BrownDistortion, Intrinsics};
 use skyloc_core::fsutil;
 use skyloc_core::raster::{read_f32, read_u8};
-use skyloc_match::{Elevation, LocateParams, LocateResult, MapImage, MapParams, Prior, locate};
+use skyloc_match::learned::{LearnedDetector, LearnedParams};
+use skyloc_match::{
+    Detector, Elevation, LocateParams, LocateResult, MapImage, MapParams, Prior, locate_with,
+};
 use skyloc_report::figures::{MatchLine, matches_picture, write_png};
 use std::path::{Path, PathBuf};
 
@@ -63,6 +66,11 @@ pub struct LocateArgs {
     /// Seed of the robust estimator.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// A keypoint network (ONNX with the `keypoints` contract of
+    /// docs/MATCH.md, e.g. a SuperPoint export, or `skyloc generate
+    /// keypoint-model`) instead of the built-in SIFT, for map and frame.
+    #[arg(long, value_name = "MODEL.onnx")]
+    pub keypoint_model: Option<PathBuf>,
     /// Minimal solver of the robust estimator: `p3p` (any relief),
     /// `homography` (four points on the fitted ground plane: flat ground),
     /// `auto` (the homography when the lifted points lie within 1 % of
@@ -199,12 +207,6 @@ pub fn run(args: LocateArgs) -> anyhow::Result<()> {
             .into());
         }
     };
-    let map = MapImage::new(&ortho, &elevation, &MapParams::default()).map_err(|e| {
-        BadInput(format!(
-            "{}: {e}",
-            args.dsm.as_deref().unwrap_or(&args.ortho).display()
-        ))
-    })?;
     let mut params = LocateParams::default();
     params.sift.max_features = args.max_features;
     params.matching.ratio = args.ratio;
@@ -215,7 +217,30 @@ pub fn run(args: LocateArgs) -> anyhow::Result<()> {
         (Some(xy), Some(radius)) => Some(Prior { xy, radius }),
         _ => None,
     };
-    let result = locate(&frame, &intrinsics, &distortion, &map, &params)
+    let learned = args
+        .keypoint_model
+        .as_deref()
+        .map(|m| {
+            let p = LearnedParams {
+                max_keypoints: args.max_features,
+                ..LearnedParams::default()
+            };
+            LearnedDetector::load(m, &skyloc_nn::InferOptions::default(), p)
+                .map_err(|e| BadInput(format!("{}: {e}", m.display())))
+        })
+        .transpose()?;
+    let detector: &dyn Detector = match &learned {
+        Some(d) => d,
+        None => &params.sift,
+    };
+    let map = MapImage::with_detector(&ortho, &elevation, &MapParams::default(), detector)
+        .map_err(|e| {
+            BadInput(format!(
+                "{}: {e}",
+                args.dsm.as_deref().unwrap_or(&args.ortho).display()
+            ))
+        })?;
+    let result = locate_with(&frame, &intrinsics, &distortion, &map, &params, detector)
         .map_err(|e| BadInput(format!("{}: {e}", args.image.display())))?;
     report(&result);
     if let Some(png) = &args.matches_png {

@@ -1268,3 +1268,82 @@ fn locate_bad_input_exits_2_naming_the_file_and_writes_nothing() {
         assert!(!pose.exists(), "{name}: wrote {}", pose.display());
     }
 }
+
+#[test]
+fn locate_with_a_keypoint_network_from_an_onnx_file() {
+    use skyloc_core::camera::Intrinsics;
+    use skyloc_core::pose::{EulerConvention, Pose};
+    use skyloc_core::raster::GeoTransform;
+    let dir = tempfile::tempdir().unwrap();
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let model = dir.path().join("kp.onnx");
+    skyloc_ok(&["generate", "keypoint-model", "-o", &s(&model)]);
+    // A 1 m/px map in a local frame, a north-up frame at its scale.
+    let mut ortho = skyloc_match::testing::texture(480, 480, 5);
+    ortho.geo = Some(GeoTransform::north_up(1000.0, 2000.0, 1.0, 1.0));
+    let map = dir.path().join("map.tif");
+    skyloc_core::raster::geotiff::write_u8(&map, &ortho, &Default::default()).unwrap();
+    let k = Intrinsics::new(320, 240, 200.0, 200.0, 160.0, 120.0).unwrap();
+    let angles = EulerConvention::YawPitchRoll {
+        yaw: 0.0,
+        pitch: -88.0,
+        roll: 1.0,
+    };
+    let truth = Pose::from_euler(&angles, [1230.0, 1770.0, 200.0]).unwrap();
+    let frame = skyloc_match::testing::render_flat(&ortho, &truth, &k, 0.0).unwrap();
+    let png = dir.path().join("frame.png");
+    image::GrayImage::from_raw(320, 240, frame.data)
+        .unwrap()
+        .save(&png)
+        .unwrap();
+    let cam = dir.path().join("camera.json");
+    std::fs::write(
+        &cam,
+        r#"{"width": 320, "height": 240, "fx": 200, "fy": 200, "cx": 160, "cy": 120}"#,
+    )
+    .unwrap();
+    let out = dir.path().join("pose.json");
+    let args = |m: &Path| {
+        vec![
+            "locate".to_string(),
+            s(&png),
+            "--ortho".into(),
+            s(&map),
+            "--ground-height".into(),
+            "0".into(),
+            "--camera".into(),
+            s(&cam),
+            "-o".into(),
+            s(&out),
+            "--keypoint-model".into(),
+            s(m),
+        ]
+    };
+    let a = args(&model);
+    skyloc_ok(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(v["status"], "localised", "{v}");
+    let c: Vec<f64> = v["centre"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    let t = truth.camera_center();
+    let e = ((c[0] - t[0]).powi(2) + (c[1] - t[1]).powi(2) + (c[2] - t[2]).powi(2)).sqrt();
+    assert!(e < 1.0, "{e} m");
+    // A file that is not a keypoint model: exit 2, named, nothing written.
+    std::fs::remove_file(&out).unwrap();
+    let bad = dir.path().join("bad.onnx");
+    std::fs::write(&bad, b"not onnx").unwrap();
+    let a = args(&bad);
+    let r = skyloc(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(r.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(
+        err.contains("bad.onnx") && !err.contains("panicked"),
+        "{err}"
+    );
+    assert!(!out.exists());
+}

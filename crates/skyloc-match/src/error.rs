@@ -16,6 +16,10 @@ pub enum Error {
     /// An error from skyloc-core (files, rasters, cameras).
     #[error(transparent)]
     Core(#[from] skyloc_core::Error),
+    /// An error from skyloc-nn (a learned detector's model file).
+    #[cfg(feature = "learned")]
+    #[error(transparent)]
+    Nn(#[from] skyloc_nn::Error),
 }
 
 impl Error {

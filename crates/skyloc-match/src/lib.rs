@@ -20,18 +20,22 @@
 //! elevation's unit). A map in feet gives a pose in feet.
 #![deny(missing_docs)]
 
+pub mod detector;
 pub mod error;
 pub mod gray;
+#[cfg(feature = "learned")]
+pub mod learned;
 pub mod locate;
 pub mod matcher;
 pub mod pnp;
 pub mod sift;
 pub mod testing;
 
+pub use detector::Detector;
 pub use error::{Error, Result};
 pub use locate::{
     Consistency, Correspondence, Elevation, Failure, LocateParams, LocateResult, MapImage,
-    MapParams, Prior, frame_features, locate, locate_features,
+    MapParams, Prior, frame_features, frame_features_with, locate, locate_features, locate_with,
 };
 pub use matcher::{Match, MatchParams, match_features, match_features_guided};
 pub use pnp::{MinimalSolver, RansacParams, p3p};

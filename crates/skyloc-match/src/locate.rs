@@ -3,6 +3,7 @@
 //! through the map's georeference and elevation, and the frame's 6-DoF
 //! pose solved from those 2D-3D correspondences.
 
+use crate::detector::Detector;
 use crate::gray;
 use crate::matcher::{BestTwo, Match, MatchParams, dot, match_features_guided};
 use crate::pnp::{self, CameraPose, Correspondences, RansacParams};
@@ -180,6 +181,18 @@ impl MapImage {
     /// Errors when the map has no georeference or no valid pixel, or when
     /// a surface model states a CRS other than the map's.
     pub fn new(ortho: &Raster<u8>, elevation: &Elevation, params: &MapParams) -> Result<Self> {
+        Self::with_detector(ortho, elevation, params, &params.sift)
+    }
+
+    /// [`MapImage::new`] with another detector than `params.sift` (the
+    /// frames must then be described by the same one:
+    /// [`frame_features_with`]).
+    pub fn with_detector(
+        ortho: &Raster<u8>,
+        elevation: &Elevation,
+        params: &MapParams,
+        detector: &dyn Detector,
+    ) -> Result<Self> {
         let geo = ortho.geo.ok_or_else(|| {
             Error::input("the map has no georeference (no GeoTIFF tags, no world file)")
         })?;
@@ -205,7 +218,7 @@ impl MapImage {
             1
         };
         let found = if factor == 1 {
-            sift::detect(&gray, Some(&mask), &params.sift)?
+            detector.detect(&gray, Some(&mask))?
         } else {
             let f = factor as f32;
             let big = gray::resize(&gray, f);
@@ -217,7 +230,7 @@ impl MapImage {
                     mask[sy * gray.width + sx]
                 })
                 .collect();
-            let mut d = sift::detect(&big, Some(&big_mask), &params.sift)?;
+            let mut d = detector.detect(&big, Some(&big_mask))?;
             for kp in &mut d.keypoints {
                 kp.x = (kp.x + 0.5) / f - 0.5;
                 kp.y = (kp.y + 0.5) / f - 0.5;
@@ -562,7 +575,12 @@ fn consistent_matches(
     matches: Vec<Match>,
     c: &Consistency,
 ) -> Vec<Match> {
-    if matches.is_empty() || !(c.angle_deg > 0.0 && c.octaves > 0.0) {
+    // Keypoints without scale and orientation (a learned detector) give
+    // no vote.
+    if matches.is_empty()
+        || !(c.angle_deg > 0.0 && c.octaves > 0.0)
+        || !(frame.oriented() && map.oriented())
+    {
         return matches;
     }
     let vote = |m: &Match| {
@@ -707,9 +725,12 @@ impl Problem<'_> {
                         continue;
                     }
                     for &(j, [pu, pv], scale) in &grid[gy_ as usize * cols + gx_ as usize] {
+                        // Scale-less keypoints (a learned detector) skip
+                        // the scale test.
                         let ratio = f64::from(kp.scale) / scale;
+                        let scaled = kp.scale > 0.0 && scale > 0.0;
                         if (pu - u).powi(2) + (pv - v).powi(2) > radius * radius
-                            || !(GUIDED_SCALE_MIN..=GUIDED_SCALE_MAX).contains(&ratio)
+                            || (scaled && !(GUIDED_SCALE_MIN..=GUIDED_SCALE_MAX).contains(&ratio))
                         {
                             continue;
                         }
@@ -739,6 +760,16 @@ impl Problem<'_> {
 /// Detect the frame's keypoints (in frame pixels, shrunk first when the
 /// frame is larger than `frame_max_side`).
 pub fn frame_features(frame: &Raster<u8>, params: &LocateParams) -> Result<Features> {
+    frame_features_with(frame, params, &params.sift)
+}
+
+/// [`frame_features`] with another detector than `params.sift` (the one
+/// the map was described with: [`MapImage::with_detector`]).
+pub fn frame_features_with(
+    frame: &Raster<u8>,
+    params: &LocateParams,
+    detector: &dyn Detector,
+) -> Result<Features> {
     let (mut g, mask) = gray::from_raster(frame)?;
     if let Some([lo, hi]) = params.stretch {
         gray::stretch(&mut g, &mask, lo, hi, STRETCH_BELOW_RANGE);
@@ -747,7 +778,7 @@ pub fn frame_features(frame: &Raster<u8>, params: &LocateParams) -> Result<Featu
     if params.frame_max_side > 0 && long > params.frame_max_side {
         let factor = params.frame_max_side as f32 / long as f32;
         let small = gray::resize(&g, factor);
-        let mut f = sift::detect(&small, None, &params.sift)?;
+        let mut f = detector.detect(&small, None)?;
         for kp in &mut f.keypoints {
             kp.x = (kp.x + 0.5) / factor - 0.5;
             kp.y = (kp.y + 0.5) / factor - 0.5;
@@ -764,7 +795,7 @@ pub fn frame_features(frame: &Raster<u8>, params: &LocateParams) -> Result<Featu
         };
         Ok(f.filter(|_, kp| mask_ok(kp)))
     } else {
-        sift::detect(&g, Some(&mask), &params.sift)
+        detector.detect(&g, Some(&mask))
     }
 }
 
@@ -780,9 +811,22 @@ pub fn locate(
     map: &MapImage,
     params: &LocateParams,
 ) -> Result<LocateResult> {
+    locate_with(frame, intrinsics, distortion, map, params, &params.sift)
+}
+
+/// [`locate`] with another detector than `params.sift` (the one the map
+/// was described with: [`MapImage::with_detector`]).
+pub fn locate_with(
+    frame: &Raster<u8>,
+    intrinsics: &Intrinsics,
+    distortion: &BrownDistortion,
+    map: &MapImage,
+    params: &LocateParams,
+    detector: &dyn Detector,
+) -> Result<LocateResult> {
     check_frame(frame, intrinsics)?;
     intrinsics.validate()?;
-    let features = frame_features(frame, params)?;
+    let features = frame_features_with(frame, params, detector)?;
     locate_features(&features, intrinsics, distortion, map, params)
 }
 

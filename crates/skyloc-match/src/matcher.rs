@@ -111,7 +111,13 @@ pub(crate) fn dot(a: &[f32], b: &[f32]) -> f32 {
             acc[k] += ca[k] * cb[k];
         }
     }
-    acc.iter().sum()
+    let tail = a.len() - a.len() % 8;
+    let rest: f32 = a[tail..]
+        .iter()
+        .zip(&b[tail.min(b.len())..])
+        .map(|(x, y)| x * y)
+        .sum();
+    acc.iter().sum::<f32>() + rest
 }
 
 #[inline]
@@ -166,6 +172,13 @@ pub fn match_features_guided(
             params.ratio, params.max_distance
         )));
     }
+    if !frame.is_empty() && !map.is_empty() && frame.dim() != map.dim() {
+        return Err(Error::input(format!(
+            "descriptors of different lengths: {} on the frame, {} on the map (one detector for both)",
+            frame.dim(),
+            map.dim()
+        )));
+    }
     let forward = two_nearest(frame, map, allowed);
     let backward = if params.mutual {
         let transposed = |j: usize, i: usize| allowed(i, j);
@@ -192,10 +205,14 @@ mod tests {
     use crate::sift::{DESCRIPTOR_LEN, Keypoint};
 
     fn features(descs: &[[f32; 2]]) -> Features {
+        features_of_len(descs, DESCRIPTOR_LEN)
+    }
+
+    fn features_of_len(descs: &[[f32; 2]], len: usize) -> Features {
         let mut f = Features::default();
         for d in descs {
             let n = (d[0] * d[0] + d[1] * d[1]).sqrt();
-            let mut v = vec![0.0f32; DESCRIPTOR_LEN];
+            let mut v = vec![0.0f32; len];
             v[0] = d[0] / n;
             v[1] = d[1] / n;
             f.descriptors.extend(v);
@@ -242,5 +259,24 @@ mod tests {
         assert_eq!(m[0].query, 1);
         let all = match_features(&a, &b, &MatchParams { mutual: false, ..p }).unwrap();
         assert_eq!(all.len(), 2);
+    }
+
+    #[test]
+    fn any_descriptor_length_matches_alike_and_lengths_must_agree() {
+        let (qa, qb) = (
+            [[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]],
+            [[1.0, 0.02], [0.02, 1.0], [-0.02, 1.0]],
+        );
+        let p = MatchParams::default();
+        let want = match_features(&features(&qa), &features(&qb), &p).unwrap();
+        // Lengths that are not a multiple of the 8-wide dot product.
+        for len in [2, 3, 13, 256] {
+            let (a, b) = (features_of_len(&qa, len), features_of_len(&qb, len));
+            assert_eq!(a.dim(), len);
+            assert_eq!(match_features(&a, &b, &p).unwrap(), want, "{len}");
+        }
+        let (a, b) = (features_of_len(&qa, 64), features_of_len(&qb, 128));
+        let err = match_features(&a, &b, &p).unwrap_err().to_string();
+        assert!(err.contains("64") && err.contains("128"), "{err}");
     }
 }

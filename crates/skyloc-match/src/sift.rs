@@ -116,7 +116,8 @@ pub struct Keypoint {
     pub x: f32,
     /// Row of the centre.
     pub y: f32,
-    /// Blur sigma at which it was found (input pixels).
+    /// Blur sigma at which it was found (input pixels); 0 for a detector
+    /// without scales (a learned one).
     pub scale: f32,
     /// Dominant gradient direction (radians, `[0, 2 pi)`, y down).
     pub angle: f32,
@@ -124,13 +125,15 @@ pub struct Keypoint {
     pub response: f32,
 }
 
-/// Keypoints and their descriptors (`descriptors[i * 128..][..128]` is the
-/// unit-length RootSIFT of `keypoints[i]`).
+/// Keypoints and their descriptors: every descriptor has the same length
+/// ([`Features::dim`]: 128 for SIFT, where `descriptors[i * 128..][..128]`
+/// is the unit-length RootSIFT of `keypoints[i]`; a learned detector's own
+/// size otherwise).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Features {
     /// The keypoints.
     pub keypoints: Vec<Keypoint>,
-    /// Row-major descriptors, [`DESCRIPTOR_LEN`] floats each.
+    /// Row-major descriptors, [`Features::dim`] floats each.
     pub descriptors: Vec<f32>,
 }
 
@@ -145,9 +148,25 @@ impl Features {
         self.keypoints.is_empty()
     }
 
+    /// Length of one descriptor (0 when there is no keypoint).
+    pub fn dim(&self) -> usize {
+        self.descriptors
+            .len()
+            .checked_div(self.keypoints.len())
+            .unwrap_or(0)
+    }
+
+    /// Whether the keypoints carry a scale and an orientation (SIFT's do;
+    /// a learned detector's have `scale == 0`): the rotation / scale vote
+    /// and the guided scale test need them.
+    pub fn oriented(&self) -> bool {
+        self.keypoints.iter().all(|k| k.scale > 0.0)
+    }
+
     /// The descriptor of keypoint `i`.
     pub fn descriptor(&self, i: usize) -> &[f32] {
-        &self.descriptors[i * DESCRIPTOR_LEN..(i + 1) * DESCRIPTOR_LEN]
+        let d = self.dim();
+        &self.descriptors[i * d..(i + 1) * d]
     }
 
     /// The features whose index passes `keep`, in order.

@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 use skyloc_core::camera::{BrownDistortion, Intrinsics};
 use skyloc_core::pose::Pose;
 use skyloc_core::raster::{Raster, read_f32, read_u8};
-use skyloc_match::{Elevation, Features, LocateParams, MapImage, MapParams, Prior};
+use skyloc_match::{Detector, Elevation, Features, LocateParams, MapImage, MapParams, Prior};
 
 use crate::data::Rgb;
 use crate::{Error, Result};
@@ -43,11 +43,18 @@ const DEFAULT_MAX_SWEEP_WINDOWS: usize = 400;
 /// Inliers at which [`MatchSummary::confidence`] reaches 1.
 const CONFIDENT_INLIERS: f64 = 100.0;
 
-/// The map prepared for matching: the keypoints of each ortho tile.
-#[derive(Debug, Clone)]
+/// A detector shared between the map and the frames of a run.
+pub type SharedDetector = std::sync::Arc<dyn Detector + Send>;
+
+/// The map prepared for matching: the keypoints of each ortho tile, and
+/// the detector that found them (the frames are described by the same).
+#[derive(Debug, Clone, Default)]
 pub struct MatchMap {
     /// One prepared picture per ortho tile.
     pub tiles: Vec<MapImage>,
+    /// The detector of map and frames; `None`: SIFT with the settings of
+    /// [`FineParams::locate`].
+    pub detector: Option<SharedDetector>,
 }
 
 impl MatchMap {
@@ -55,6 +62,17 @@ impl MatchMap {
     /// the DSM tiles (float GeoTIFF, in the ortho's CRS) and prepares
     /// their keypoints. Tiles are prepared in parallel.
     pub fn build(ortho: &[PathBuf], dsm: &[PathBuf], params: &MapParams) -> Result<Self> {
+        Self::build_with(ortho, dsm, params, None)
+    }
+
+    /// [`MatchMap::build`] with another detector than SIFT (a learned
+    /// one, `skyloc_match::learned`).
+    pub fn build_with(
+        ortho: &[PathBuf],
+        dsm: &[PathBuf],
+        params: &MapParams,
+        detector: Option<SharedDetector>,
+    ) -> Result<Self> {
         if ortho.is_empty() {
             return Err(Error::param("ortho", "no ortho tile to match against"));
         }
@@ -68,9 +86,37 @@ impl MatchMap {
         let elevation = Elevation::Tiles(surfaces);
         let tiles = ortho
             .par_iter()
-            .map(|p| prepare(p, &elevation, params))
+            .map(|p| {
+                let d: &dyn Detector = match &detector {
+                    Some(d) => d.as_ref(),
+                    None => &params.sift,
+                };
+                prepare(p, &elevation, params, d)
+            })
             .collect::<Result<Vec<_>>>()?;
-        Ok(Self { tiles })
+        Ok(Self { tiles, detector })
+    }
+
+    /// The frame's keypoints for [`match_frame`], by the map's detector
+    /// (SIFT with `params.locate`'s settings when it has none).
+    pub fn frame_keypoints(&self, image: &Rgb, params: &FineParams) -> Result<Features> {
+        let raster = Raster::new(image.width, image.height, 3, image.data.clone())?;
+        let d: &dyn Detector = match &self.detector {
+            Some(d) => d.as_ref(),
+            None => &params.locate.sift,
+        };
+        Ok(skyloc_match::frame_features_with(
+            &raster,
+            &params.locate,
+            d,
+        )?)
+    }
+
+    /// The detector's label (`sift`, or a learned model's digest).
+    pub fn detector_label(&self) -> String {
+        self.detector
+            .as_ref()
+            .map_or_else(|| "sift".to_owned(), |d| d.label())
     }
 
     /// The horizontal extent of the map's keypoints (min, max), `None`
@@ -92,9 +138,15 @@ impl MatchMap {
     }
 }
 
-fn prepare(path: &Path, elevation: &Elevation, params: &MapParams) -> Result<MapImage> {
+fn prepare(
+    path: &Path,
+    elevation: &Elevation,
+    params: &MapParams,
+    detector: &dyn Detector,
+) -> Result<MapImage> {
     let ortho = read_u8(path)?;
-    MapImage::new(&ortho, elevation, params).map_err(|e| Error::input(path, e.to_string()))
+    MapImage::with_detector(&ortho, elevation, params, detector)
+        .map_err(|e| Error::input(path, e.to_string()))
 }
 
 /// Settings of the fine matching stage.
@@ -170,13 +222,6 @@ impl MatchSummary {
             false => 0.0,
         }
     }
-}
-
-/// The frame's keypoints for [`match_frame`] (the detector of
-/// `params.locate`).
-pub fn frame_keypoints(image: &Rgb, params: &FineParams) -> Result<Features> {
-    let raster = Raster::new(image.width, image.height, 3, image.data.clone())?;
-    Ok(skyloc_match::frame_features(&raster, &params.locate)?)
 }
 
 /// Matches a frame against the windows of `map` around `candidates` (in
@@ -325,7 +370,10 @@ mod tests {
             );
             orthos.push(ortho);
         }
-        let map = MatchMap { tiles };
+        let map = MatchMap {
+            tiles,
+            detector: None,
+        };
         let k = Intrinsics::new(640, 480, 400.0, 400.0, 320.0, 240.0).unwrap();
         let centre = [720.0, 240.0, 100.0];
         let angles = EulerConvention::YawPitchRoll {
@@ -344,7 +392,7 @@ mod tests {
             window_reach_m: 240.0,
             ..FineParams::default()
         };
-        let f = frame_keypoints(&image, &params).unwrap();
+        let f = map.frame_keypoints(&image, &params).unwrap();
         // The west tile's centre first (a wrong retrieval), then the east.
         let cand = [[240.0, 240.0], [720.0, 240.0]];
         let (p, s) = match_frame(

@@ -57,7 +57,7 @@ use skyloc_nn::infer::Model;
 use skyloc_nn::{Normalisation, Tensor};
 
 use crate::data::Rgb;
-use crate::fine::{FineParams, MatchMap, MatchSummary, frame_keypoints, match_frame};
+use crate::fine::{FineParams, MatchMap, MatchSummary, match_frame};
 use crate::regress::PoseRegressor;
 use crate::views::{ViewEstimate, ViewIndex, ViewParams};
 use crate::{Error, Result};
@@ -697,7 +697,7 @@ impl Localizer<'_> {
             let reach = p.radius + self.params.fine.window_reach_m;
             candidates.retain(|c| (c[0] - p.xy[0]).hypot(c[1] - p.xy[1]) <= reach);
         }
-        let features = frame_keypoints(img, &self.params.fine)?;
+        let features = map.frame_keypoints(img, &self.params.fine)?;
         match_frame(
             &features,
             k,
