@@ -203,6 +203,21 @@ fn demo(out: &Path, rerun: bool) -> anyhow::Result<()> {
     // priors refined by ICP alone, and searched by matching within a
     // 300 m radius; the drifted priors searched the same way, day and
     // night.
+    // The map photo from another day: the frames in autumn light with
+    // cloud shadows and a light blur (after the dataset, which keeps the
+    // flight's own variants only).
+    skyloc(
+        &bin,
+        &[
+            "sim",
+            "degrade",
+            &flight_s,
+            "--variant",
+            "appearance",
+            "--preset",
+            "appearance",
+        ],
+    )?;
     // Dead-reckoning priors after GNSS loss: the flight's GNSS/IMU noise
     // plus a drift that grows to 300 m at the last frame.
     let drifted = out.join("priors-drift-300m.txt");
@@ -263,6 +278,7 @@ fn demo(out: &Path, rerun: bool) -> anyhow::Result<()> {
                 "poses-prior-match.txt",
                 &["--from-prior", "--prior-radius", "300"],
             ),
+            ("poses-appearance.txt", &["--variant", "appearance"]),
             ("poses-drift-day.txt", &drift_run),
             ("poses-drift-night.txt", &drift_night),
         ],

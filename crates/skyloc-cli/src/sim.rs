@@ -26,6 +26,35 @@ pub enum SimCommand {
     /// of the simulator plus an optional dead-reckoning drift after GNSS
     /// loss (growing linearly to `--drift` metres at the last frame).
     Priors(PriorsArgs),
+    /// Add a degraded variant to a flight (every frame's image through a
+    /// preset or a JSON chain of degradations): another season, cloud
+    /// shadows, blur, haze, low light. `skyloc localize --variant NAME`
+    /// then localises it.
+    Degrade(DegradeArgs),
+}
+
+/// Arguments of `skyloc sim degrade`.
+#[derive(Debug, Args)]
+pub struct DegradeArgs {
+    /// Flight folder (its flight.json is rewritten last).
+    flight: PathBuf,
+    /// Name of the variant (a folder under variants/).
+    #[arg(long)]
+    variant: String,
+    /// A preset: night, evening, dark-night, autumn, winter,
+    /// cloud-shadows, blur, haze, appearance (autumn + cloud shadows +
+    /// blur).
+    #[arg(long, conflicts_with = "chain", required_unless_present = "chain")]
+    preset: Option<String>,
+    /// The chain as JSON, e.g. '[{"kind":"season","saturation":0.5}]'.
+    /// Kinds: low_light, drop, shrink, salt_pepper, motion_blur, haze,
+    /// season, cloud_shadow; their fields are those of skyloc_sim::degrade's
+    /// parameter structs (missing fields take the defaults).
+    #[arg(long)]
+    chain: Option<String>,
+    /// Seed of the random degradations (frame i uses seed + i).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
 }
 
 /// Arguments of `skyloc sim priors`.
@@ -222,6 +251,7 @@ pub fn run(cmd: SimCommand) -> anyhow::Result<()> {
         }
         SimCommand::Flight(args) => flight(args)?,
         SimCommand::Priors(args) => priors(&args)?,
+        SimCommand::Degrade(args) => degrade(&args)?,
     }
     Ok(())
 }
@@ -328,6 +358,36 @@ fn priors(args: &PriorsArgs) -> anyhow::Result<()> {
         frames.len(),
         args.drift,
         args.output.display()
+    );
+    Ok(())
+}
+
+fn degrade(args: &DegradeArgs) -> anyhow::Result<()> {
+    use skyloc_sim::degrade::{Degradation, PRESETS, preset};
+    let chain: Vec<Degradation> = match (&args.preset, &args.chain) {
+        (Some(p), _) => preset(p).ok_or_else(|| {
+            crate::BadInput(format!(
+                "--preset {p:?}: unknown (one of {})",
+                PRESETS.join(", ")
+            ))
+        })?,
+        (None, Some(json)) => {
+            serde_json::from_str(json).map_err(|e| crate::BadInput(format!("--chain: {e}")))?
+        }
+        (None, None) => return Err(crate::BadInput("give --preset or --chain".into()).into()),
+    };
+    let bar = indicatif::ProgressBar::new(0);
+    let progress = |done: usize, total: usize| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+    };
+    let n =
+        skyloc_sim::output::add_variant(&args.flight, &args.variant, &chain, args.seed, &progress)?;
+    bar.finish_and_clear();
+    eprintln!(
+        "wrote variant {} of {n} frames to {}",
+        args.variant,
+        args.flight.join("variants").join(&args.variant).display()
     );
     Ok(())
 }

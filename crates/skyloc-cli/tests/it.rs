@@ -767,6 +767,76 @@ fn sim_priors_reproduce_the_flight_and_drift_to_their_bound(flight: &str, dir: &
     );
 }
 
+/// `skyloc sim degrade` on a copy of a flight: a variant image per frame,
+/// listed in flight.json, deterministic; a bad preset or chain exits 2 and
+/// leaves flight.json as it was.
+fn sim_degrade_adds_a_variant_to_every_frame(flight: &str, dir: &Path) {
+    let copy = dir.join("flight-copy");
+    std::fs::create_dir_all(&copy).unwrap();
+    let status = Command::new("cp")
+        .args(["-r", &format!("{flight}/."), copy.to_str().unwrap()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let c = copy.to_str().unwrap();
+    skyloc_ok(&[
+        "sim",
+        "degrade",
+        c,
+        "--variant",
+        "autumn",
+        "--preset",
+        "appearance",
+    ]);
+    let read = || -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(copy.join("flight.json")).unwrap()).unwrap()
+    };
+    let v = read();
+    let frames = v["frames"].as_array().unwrap();
+    let mut first = Vec::new();
+    for f in frames {
+        let rel = f["variants"]["autumn"].as_str().unwrap();
+        let bytes = std::fs::read(copy.join(rel)).unwrap();
+        assert_ne!(
+            bytes,
+            std::fs::read(copy.join(f["image"].as_str().unwrap())).unwrap()
+        );
+        first.push(bytes);
+    }
+    skyloc_ok(&[
+        "sim",
+        "degrade",
+        c,
+        "--variant",
+        "autumn",
+        "--preset",
+        "appearance",
+    ]);
+    for (f, b) in frames.iter().zip(&first) {
+        let rel = f["variants"]["autumn"].as_str().unwrap();
+        assert_eq!(
+            &std::fs::read(copy.join(rel)).unwrap(),
+            b,
+            "not deterministic"
+        );
+    }
+    let before = std::fs::read(copy.join("flight.json")).unwrap();
+    for bad in [
+        vec!["--preset", "monsoon"],
+        vec!["--chain", r#"[{"kind":"season","saturation":-1}]"#],
+        vec!["--chain", "not json"],
+    ] {
+        let mut a = vec!["sim", "degrade", c, "--variant", "bad"];
+        a.extend(bad.iter().copied());
+        let r = skyloc(&a);
+        assert_eq!(r.status.code(), Some(2), "{bad:?}");
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert!(!err.contains("panicked"), "{err}");
+    }
+    assert_eq!(std::fs::read(copy.join("flight.json")).unwrap(), before);
+    assert!(!copy.join("variants/bad").exists());
+}
+
 #[test]
 fn report_of_a_small_flight_has_tables_figures_and_is_deterministic() {
     let dir = tempfile::tempdir().unwrap();
@@ -785,6 +855,7 @@ fn report_of_a_small_flight_has_tables_figures_and_is_deterministic() {
     ]);
     skyloc_ok(&["dataset", "build", &flight, "-o", &ds, "--quiet"]);
     sim_priors_reproduce_the_flight_and_drift_to_their_bound(&flight, dir.path());
+    sim_degrade_adds_a_variant_to_every_frame(&flight, dir.path());
     let plots = p("plots");
     skyloc_ok(&[
         "localize",

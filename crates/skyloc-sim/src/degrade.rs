@@ -1,5 +1,7 @@
 //! Image degradations: low light, the MMGEO robustness cases (drop, shrink,
-//! salt-and-pepper), motion blur and haze.
+//! salt-and-pepper), motion blur, haze, and the appearance changes between
+//! a map photo and a frame taken another day (season: colour and
+//! vegetation shift; cloud shadows).
 //!
 //! Every degradation is a pure function of the clean image, its parameters
 //! and a seed, returning a **new** image (the caller keeps the clean one for
@@ -84,6 +86,7 @@ const SRGB_EXPONENT: f64 = 2.4;
 const TAG_LOW_LIGHT: u64 = 1;
 const TAG_DROP: u64 = 2;
 const TAG_SALT_PEPPER: u64 = 3;
+const TAG_CLOUD_SHADOW: u64 = 4;
 
 /// Exact sRGB decoding of an encoded value in `[0, 1]` to linear.
 pub fn srgb_to_linear(c: f64) -> f64 {
@@ -823,6 +826,290 @@ pub fn haze(
 }
 
 // ---------------------------------------------------------------------------
+// Appearance change: season, cloud shadows
+// ---------------------------------------------------------------------------
+
+/// Parameters of [`season`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct SeasonParams {
+    /// White-balance gains per channel (R, G, B) in linear light.
+    pub gains: [f64; 3],
+    /// Saturation factor about the pixel's linear luminance (1: unchanged,
+    /// 0: grey).
+    pub saturation: f64,
+    /// Hue rotation of vegetation, degrees (negative: green towards yellow
+    /// and brown, as in autumn).
+    pub vegetation_hue_deg: f64,
+    /// Brightness factor of vegetation (leaf loss, dry grass).
+    pub vegetation_value: f64,
+}
+
+impl Default for SeasonParams {
+    fn default() -> Self {
+        Self::autumn()
+    }
+}
+
+impl SeasonParams {
+    /// Autumn: a warmer light, less saturated, foliage turned towards
+    /// yellow-brown.
+    pub fn autumn() -> Self {
+        Self {
+            gains: [1.06, 1.0, 0.88],
+            saturation: 0.85,
+            vegetation_hue_deg: -50.0,
+            vegetation_value: 0.9,
+        }
+    }
+
+    /// Winter: a cold light, washed-out colours, bare vegetation.
+    pub fn winter() -> Self {
+        Self {
+            gains: [0.95, 1.0, 1.1],
+            saturation: 0.55,
+            vegetation_hue_deg: -70.0,
+            vegetation_value: 0.8,
+        }
+    }
+}
+
+/// Largest accepted white-balance gain and saturation factor.
+const MAX_SEASON_FACTOR: f64 = 4.0;
+/// A pixel is vegetation in proportion to how far green exceeds the
+/// larger of red and blue, reaching full weight at this share of the
+/// 8-bit range.
+const VEGETATION_FULL_MARGIN: f64 = 0.08;
+
+/// Hue rotation of an sRGB colour in HSV, `(r, g, b)` in [0, 1].
+fn rotate_hue(rgb: [f64; 3], deg: f64, value: f64) -> [f64; 3] {
+    let [r, g, b] = rgb;
+    let max = r.max(g).max(b);
+    let min = r.min(g).min(b);
+    let delta = max - min;
+    if delta <= 0.0 {
+        return rgb.map(|c| c * value);
+    }
+    let mut h = if max == r {
+        60.0 * ((g - b) / delta).rem_euclid(6.0)
+    } else if max == g {
+        60.0 * ((b - r) / delta + 2.0)
+    } else {
+        60.0 * ((r - g) / delta + 4.0)
+    };
+    h = (h + deg).rem_euclid(360.0);
+    let (v, sat) = (max * value, delta / max);
+    let c = v * sat;
+    let x = c * (1.0 - ((h / 60.0).rem_euclid(2.0) - 1.0).abs());
+    let m = v - c;
+    let (r1, g1, b1) = match (h / 60.0) as u32 {
+        0 => (c, x, 0.0),
+        1 => (x, c, 0.0),
+        2 => (0.0, c, x),
+        3 => (0.0, x, c),
+        4 => (x, 0.0, c),
+        _ => (c, 0.0, x),
+    };
+    [r1 + m, g1 + m, b1 + m]
+}
+
+/// Another season (or another day's light) than the map photo's: each
+/// pixel's vegetation weight `w = clamp((g - max(r, b)) / 0.08, 0, 1)`
+/// (8-bit values over 255) blends its colour with its hue rotated by
+/// `vegetation_hue_deg` and scaled by `vegetation_value` (HSV, sRGB
+/// values); then, in linear light, the white-balance `gains` and the
+/// `saturation` about the luminance `Y` ([`LUMINANCE_WEIGHTS`]):
+/// `c' = Y + saturation (gain c - Y)`. Deterministic, no randomness.
+pub fn season(img: &Raster<u8>, params: &SeasonParams) -> Result<Raster<u8>> {
+    check_rgb(img)?;
+    for (i, g) in params.gains.iter().enumerate() {
+        finite_in(*g, 0.0, MAX_SEASON_FACTOR, &format!("season.gains[{i}]"))?;
+    }
+    finite_in(
+        params.saturation,
+        0.0,
+        MAX_SEASON_FACTOR,
+        "season.saturation",
+    )?;
+    finite_in(
+        params.vegetation_hue_deg,
+        -360.0,
+        360.0,
+        "season.vegetation_hue_deg",
+    )?;
+    finite_in(
+        params.vegetation_value,
+        0.0,
+        MAX_SEASON_FACTOR,
+        "season.vegetation_value",
+    )?;
+    let q = Quantiser::new(None);
+    let row_len = img.width * RGB;
+    let mut out = vec![0u8; img.data.len()];
+    out.par_chunks_mut(row_len)
+        .zip(img.data.par_chunks(row_len))
+        .for_each(|(dst, src)| {
+            for (dp, sp) in dst.chunks_exact_mut(RGB).zip(src.chunks_exact(RGB)) {
+                let c = [sp[0], sp[1], sp[2]].map(|v| f64::from(v) / MAX_U8);
+                let w = ((c[1] - c[0].max(c[2])) / VEGETATION_FULL_MARGIN).clamp(0.0, 1.0);
+                let shifted = if w > 0.0 {
+                    let t = rotate_hue(c, params.vegetation_hue_deg, params.vegetation_value);
+                    [0, 1, 2].map(|k| (c[k] + w * (t[k] - c[k])).clamp(0.0, 1.0))
+                } else {
+                    c
+                };
+                let lin = [0, 1, 2].map(|k| srgb_to_linear(shifted[k]) * params.gains[k]);
+                let y: f64 = lin.iter().zip(LUMINANCE_WEIGHTS).map(|(v, w)| v * w).sum();
+                for k in 0..RGB {
+                    dp[k] = q.quantise(y + params.saturation * (lin[k] - y));
+                }
+            }
+        });
+    Ok(with_data(img, out))
+}
+
+/// Parameters of [`cloud_shadow`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct CloudShadowParams {
+    /// Shadow blobs per million pixels.
+    pub clouds_per_megapixel: f64,
+    /// Radius of a blob (its Gaussian sigma), as a share of the image's
+    /// longer side.
+    pub radius_share: f64,
+    /// Linear-light attenuation at a blob's centre (0: none, 1: black).
+    pub darkness: f64,
+}
+
+impl Default for CloudShadowParams {
+    fn default() -> Self {
+        Self {
+            clouds_per_megapixel: 12.0,
+            radius_share: 0.08,
+            darkness: 0.55,
+        }
+    }
+}
+
+/// Most shadow blobs one image may get.
+const MAX_CLOUDS: usize = 10_000;
+
+/// Cloud shadows: soft-edged dark patches where the map photo had sun.
+/// `n = round(clouds_per_megapixel * w * h / 1e6)` blobs (at least one
+/// when the rate is positive) at uniform positions with sigma
+/// `radius_share * max(w, h) * (0.5 + u)`, `u ~ U[0, 1)`; the shadow
+/// field `s = min(1, Σ exp(-d² / 2σ²))` multiplies linear light by
+/// `1 - darkness * s`. Random numbers: one SplitMix64 stream of
+/// `(seed, cloud shadow)`, per blob x, y, u. Another sun angle's
+/// geometric shadows (buildings, trees) are not modelled: the renderer's
+/// lighting is fixed.
+pub fn cloud_shadow(img: &Raster<u8>, params: &CloudShadowParams, seed: u64) -> Result<Raster<u8>> {
+    check_rgb(img)?;
+    finite_in(
+        params.clouds_per_megapixel,
+        0.0,
+        f64::MAX,
+        "cloud_shadow.clouds_per_megapixel",
+    )?;
+    finite_in(params.radius_share, 0.0, 1.0, "cloud_shadow.radius_share")?;
+    finite_in(params.darkness, 0.0, 1.0, "cloud_shadow.darkness")?;
+    let (w, h) = (img.width as f64, img.height as f64);
+    let rate = params.clouds_per_megapixel * w * h / 1e6;
+    let n = if rate > 0.0 {
+        (rate.round() as usize).clamp(1, MAX_CLOUDS)
+    } else {
+        0
+    };
+    let mut rng = SplitMix64::stream(seed, TAG_CLOUD_SHADOW, 0);
+    let base = params.radius_share * w.max(h);
+    let blobs: Vec<(f64, f64, f64)> = (0..n)
+        .map(|_| {
+            let (x, y) = (rng.uniform() * w, rng.uniform() * h);
+            let sigma = base * (0.5 + rng.uniform());
+            (x, y, sigma)
+        })
+        .filter(|b| b.2 > 0.0)
+        .collect();
+    let lut = decode_lut();
+    let q = Quantiser::new(None);
+    let row_len = img.width * RGB;
+    let mut out = vec![0u8; img.data.len()];
+    out.par_chunks_mut(row_len)
+        .zip(img.data.par_chunks(row_len))
+        .enumerate()
+        .for_each(|(y, (dst, src))| {
+            let py = y as f64 + 0.5;
+            for (x, (dp, sp)) in dst
+                .chunks_exact_mut(RGB)
+                .zip(src.chunks_exact(RGB))
+                .enumerate()
+            {
+                let px = x as f64 + 0.5;
+                let field: f64 = blobs
+                    .iter()
+                    .map(|&(bx, by, s)| {
+                        (-((px - bx).powi(2) + (py - by).powi(2)) / (2.0 * s * s)).exp()
+                    })
+                    .sum();
+                let att = 1.0 - params.darkness * field.min(1.0);
+                for ch in 0..RGB {
+                    dp[ch] = q.quantise(lut[usize::from(sp[ch])] * att);
+                }
+            }
+        });
+    Ok(with_data(img, out))
+}
+
+/// Names of the degradation presets of [`preset`].
+pub const PRESETS: &[&str] = &[
+    "night",
+    "evening",
+    "dark-night",
+    "autumn",
+    "winter",
+    "cloud-shadows",
+    "blur",
+    "haze",
+    "appearance",
+];
+
+/// Length of the presets' light motion blur, pixels.
+const PRESET_BLUR_PX: f64 = 5.0;
+/// Length of the `appearance` preset's blur, pixels.
+const PRESET_APPEARANCE_BLUR_PX: f64 = 3.0;
+/// Direction of the presets' motion blur, degrees.
+const PRESET_BLUR_DEG: f64 = 30.0;
+
+/// A named chain of degradations: the low-light presets, the season
+/// presets, cloud shadows, a light motion blur (5 px), haze, and
+/// `appearance` (the map photo from another day: autumn, cloud shadows
+/// and a 3 px blur). `None` for an unknown name ([`PRESETS`] lists them).
+pub fn preset(name: &str) -> Option<Vec<Degradation>> {
+    let blur = |length_px| {
+        Degradation::MotionBlur(MotionBlurParams {
+            length_px,
+            angle_deg: PRESET_BLUR_DEG,
+        })
+    };
+    Some(match name {
+        "night" => vec![Degradation::LowLight(LowLightParams::night())],
+        "evening" => vec![Degradation::LowLight(LowLightParams::evening())],
+        "dark-night" => vec![Degradation::LowLight(LowLightParams::dark_night())],
+        "autumn" => vec![Degradation::Season(SeasonParams::autumn())],
+        "winter" => vec![Degradation::Season(SeasonParams::winter())],
+        "cloud-shadows" => vec![Degradation::CloudShadow(CloudShadowParams::default())],
+        "blur" => vec![blur(PRESET_BLUR_PX)],
+        "haze" => vec![Degradation::Haze(HazeParams::default())],
+        "appearance" => vec![
+            Degradation::Season(SeasonParams::autumn()),
+            Degradation::CloudShadow(CloudShadowParams::default()),
+            blur(PRESET_APPEARANCE_BLUR_PX),
+        ],
+        _ => return None,
+    })
+}
+
+// ---------------------------------------------------------------------------
 // The record
 // ---------------------------------------------------------------------------
 
@@ -844,6 +1131,10 @@ pub enum Degradation {
     MotionBlur(MotionBlurParams),
     /// [`haze`].
     Haze(HazeParams),
+    /// [`season`].
+    Season(SeasonParams),
+    /// [`cloud_shadow`].
+    CloudShadow(CloudShadowParams),
 }
 
 impl Degradation {
@@ -856,11 +1147,13 @@ impl Degradation {
             Degradation::SaltPepper(_) => "salt_pepper",
             Degradation::MotionBlur(_) => "motion_blur",
             Degradation::Haze(_) => "haze",
+            Degradation::Season(_) => "season",
+            Degradation::CloudShadow(_) => "cloud_shadow",
         }
     }
 
     /// Applies the degradation; `depth` is used by haze only, `seed` by the
-    /// random ones (low light, drop, salt-and-pepper).
+    /// random ones (low light, drop, salt-and-pepper, cloud shadow).
     pub fn apply(
         &self,
         img: &Raster<u8>,
@@ -874,6 +1167,8 @@ impl Degradation {
             Degradation::SaltPepper(p) => salt_pepper(img, p, seed),
             Degradation::MotionBlur(p) => motion_blur(img, p),
             Degradation::Haze(p) => haze(img, depth, p),
+            Degradation::Season(p) => season(img, p),
+            Degradation::CloudShadow(p) => cloud_shadow(img, p, seed),
         }
     }
 

@@ -523,6 +523,58 @@ pub fn write_flight(
     Ok(FlightSummary { flight, skipped })
 }
 
+/// Adds the degraded variant `name` to the flight in `folder`: every
+/// frame's image through `chain` (frame `i` with the seed `seed + i`),
+/// written to `variants/<name>/<frame>.png`, then `flight.json` rewritten
+/// last (atomically), so an interrupted run leaves the flight as it was and
+/// a rerun redoes it. An existing variant of that name is replaced. Haze
+/// reads each frame's depth when the flight has one. Returns the frames
+/// written. Errors on an empty chain or a name that is not a plain folder
+/// name (letters, digits, `-`, `_`).
+pub fn add_variant(
+    folder: &Path,
+    name: &str,
+    chain: &[Degradation],
+    seed: u64,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<usize> {
+    if name.is_empty()
+        || !name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+    {
+        return Err(Error::params(format!(
+            "variant name {name:?}: use letters, digits, '-' and '_'"
+        )));
+    }
+    if chain.is_empty() {
+        return Err(Error::params("a variant needs at least one degradation"));
+    }
+    // Bad parameters fail here, before anything is written.
+    let probe = Raster::new(1, 1, 3, vec![128; 3])?;
+    Degradation::apply_all(chain, &probe, None, seed)?;
+    let mut flight = Flight::read(folder)?;
+    let dir = format!("{VARIANTS_DIR}/{name}");
+    mkdir(folder, &dir)?;
+    let n = flight.frames.len();
+    let needs_depth = chain.iter().any(|d| matches!(d, Degradation::Haze(_)));
+    for (i, frame) in flight.frames.iter_mut().enumerate() {
+        progress(i, n);
+        let img = skyloc_core::raster::read_u8(Flight::resolve(folder, &frame.image))?;
+        let depth = match (&frame.depth, needs_depth) {
+            (Some(d), true) => Some(skyloc_core::raster::read_f32(Flight::resolve(folder, d))?),
+            _ => None,
+        };
+        let out = Degradation::apply_all(chain, &img, depth.as_ref(), seed.wrapping_add(i as u64))?;
+        let rel = format!("{dir}/{}.png", frame.name);
+        write_png(folder, &rel, &out)?;
+        frame.variants.insert(name.to_owned(), rel);
+    }
+    progress(n, n);
+    flight.write(folder)?;
+    Ok(n)
+}
+
 /// Angle between the optical axis and straight down, degrees.
 pub fn off_nadir_deg(pose: &Pose) -> f64 {
     let d = pose.viewing_direction();

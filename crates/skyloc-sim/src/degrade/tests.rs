@@ -435,3 +435,82 @@ fn rows_are_independent_of_threads() {
     let ser = pool.install(|| low_light(&img, &p, 11).unwrap());
     assert_eq!(par, ser);
 }
+
+#[test]
+fn season_identity_keeps_every_byte_and_autumn_turns_foliage() {
+    let img = gradient(64, 40);
+    let identity = SeasonParams {
+        gains: [1.0; 3],
+        saturation: 1.0,
+        vegetation_hue_deg: 0.0,
+        vegetation_value: 1.0,
+    };
+    assert_eq!(season(&img, &identity).unwrap().data, img.data);
+    // Grey pixels are not vegetation: only the light's gains act on them.
+    let grey = flat(8, 8, 128);
+    let neutral = SeasonParams {
+        gains: [1.0; 3],
+        saturation: 0.5,
+        ..SeasonParams::autumn()
+    };
+    assert_eq!(season(&grey, &neutral).unwrap().data, grey.data);
+    // Foliage green (60, 140, 50): autumn moves its hue towards yellow
+    // (red rises relative to green); a roof's red (150, 60, 50) is not
+    // vegetation and keeps its hue order.
+    let leaf = image(4, 4, |_, _, ch| [60u8, 140, 50][ch]);
+    let a = season(&leaf, &SeasonParams::autumn()).unwrap();
+    let (r, g) = (f64::from(a.data[0]), f64::from(a.data[1]));
+    assert!(r / g > 60.0 / 140.0 + 0.3, "{:?}", &a.data[..3]);
+    let roof = image(4, 4, |_, _, ch| [150u8, 60, 50][ch]);
+    let b = season(&roof, &SeasonParams::autumn()).unwrap();
+    assert!(
+        b.data[0] > b.data[1] && b.data[1] >= b.data[2],
+        "{:?}",
+        &b.data[..3]
+    );
+    // Hue rotation by 0 and back by a full turn is the identity.
+    let c = [0.2, 0.55, 0.2];
+    for (x, y) in rotate_hue(c, 360.0, 1.0).iter().zip(c) {
+        assert!((x - y).abs() < 1e-12);
+    }
+    let bad = SeasonParams {
+        saturation: f64::NAN,
+        ..SeasonParams::autumn()
+    };
+    assert!(
+        season(&img, &bad)
+            .unwrap_err()
+            .to_string()
+            .contains("season.saturation")
+    );
+}
+
+#[test]
+fn cloud_shadows_only_darken_deterministically() {
+    let img = flat(200, 150, 180);
+    let p = CloudShadowParams {
+        clouds_per_megapixel: 100.0,
+        ..CloudShadowParams::default()
+    };
+    let a = cloud_shadow(&img, &p, 7).unwrap();
+    assert!(a.data.iter().all(|&v| v <= 180));
+    // Some pixels darkened to near the full darkness, some untouched.
+    let darkest = *a.data.iter().min().unwrap();
+    let lin = |v: u8| srgb_to_linear(f64::from(v) / 255.0);
+    assert!(
+        lin(darkest) < lin(180) * (1.0 - 0.5 * p.darkness),
+        "{darkest}"
+    );
+    assert_eq!(a, cloud_shadow(&img, &p, 7).unwrap());
+    assert_ne!(a, cloud_shadow(&img, &p, 8).unwrap());
+    let none = CloudShadowParams { darkness: 0.0, ..p };
+    assert_eq!(cloud_shadow(&img, &none, 7).unwrap().data, img.data);
+    // Through the record, with its seed.
+    let rec = Degradation::CloudShadow(p);
+    assert_eq!(rec.kind(), "cloud_shadow");
+    assert_eq!(rec.apply(&img, None, 7).unwrap(), a);
+    let json = serde_json::to_string(&Degradation::Season(SeasonParams::winter())).unwrap();
+    assert!(json.contains("\"kind\":\"season\""), "{json}");
+    let back: Degradation = serde_json::from_str(&json).unwrap();
+    assert_eq!(back, Degradation::Season(SeasonParams::winter()));
+}
