@@ -159,7 +159,7 @@ fn params_from(
 ) -> anyhow::Result<BuildParams> {
     let mut p = match &args.params {
         Some(path) => {
-            let text = std::fs::read_to_string(path)
+            let text = skyloc_core::fsutil::read_regular_to_string(path)
                 .with_context(|| format!("cannot read {}", path.display()))?;
             serde_json::from_str(&text).map_err(|e| {
                 crate::BadInput(format!("{}: not build parameters: {e}", path.display()))

@@ -55,7 +55,7 @@ pub(crate) fn path_of(out: &Path) -> PathBuf {
 /// of another key or unreadable. A line that does not parse ends the read
 /// (a torn last write).
 fn read(path: &Path, key: &str, names: &[String]) -> Option<Vec<Option<Done>>> {
-    let text = std::fs::read_to_string(path).ok()?;
+    let text = skyloc_core::fsutil::read_regular_to_string(path).ok()?;
     let mut lines = text.lines();
     let header: Value = serde_json::from_str(lines.next()?).ok()?;
     if header[HEADER_FIELD].as_u64() != Some(CHECKPOINT_VERSION)

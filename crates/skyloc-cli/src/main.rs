@@ -146,6 +146,24 @@ enum PcdArg {
     Binary,
 }
 
+/// One line: the context chain joined, innermost cause last, each cause
+/// once (an error that already prints its source, such as "file: No such
+/// file or directory", is not followed by that source again).
+fn error_line(err: &anyhow::Error) -> String {
+    let mut line = String::new();
+    for cause in err.chain() {
+        let text = cause.to_string();
+        if text.is_empty() || line.ends_with(&text) {
+            continue;
+        }
+        if !line.is_empty() {
+            line.push_str(": ");
+        }
+        line.push_str(&text);
+    }
+    line
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match run(cli) {
@@ -160,12 +178,7 @@ fn main() -> ExitCode {
                     || cause.downcast_ref::<skyloc_match::Error>().is_some()
                     || cause.downcast_ref::<BadInput>().is_some()
             });
-            // One line: the context chain joined, innermost cause last.
-            let line = err
-                .chain()
-                .map(ToString::to_string)
-                .collect::<Vec<_>>()
-                .join(": ");
+            let line = error_line(&err);
             eprintln!("skyloc: error: {}", line.replace('\n', " "));
             ExitCode::from(if bad_input {
                 EXIT_BAD_INPUT

@@ -554,8 +554,8 @@ fn all_pairs(map: &Path, dir: &Path) -> anyhow::Result<PathBuf> {
         if !path.exists() {
             continue;
         }
-        let text =
-            std::fs::read_to_string(&path).map_err(|e| bad(format!("{}: {e}", path.display())))?;
+        let text = skyloc_core::fsutil::read_regular_to_string(&path)
+            .map_err(|e| bad(format!("{}: {e}", path.display())))?;
         let records: Vec<Value> =
             serde_json::from_str(&text).map_err(|e| bad(format!("{}: {e}", path.display())))?;
         for r in records {
@@ -701,8 +701,8 @@ struct Run {
 }
 
 fn read_run(path: &Path, samples: &[PoseSample]) -> anyhow::Result<Run> {
-    let text =
-        std::fs::read_to_string(path).map_err(|e| bad(format!("{}: {e}", path.display())))?;
+    let text = skyloc_core::fsutil::read_regular_to_string(path)
+        .map_err(|e| bad(format!("{}: {e}", path.display())))?;
     let rep: LocalizeReport =
         serde_json::from_str(&text).map_err(|e| bad(format!("{}: {e}", path.display())))?;
     let row = rep.evaluation.ok_or_else(|| {

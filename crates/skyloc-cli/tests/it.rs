@@ -1418,3 +1418,126 @@ fn locate_with_a_keypoint_network_from_an_onnx_file() {
     );
     assert!(!out.exists());
 }
+
+/// Runs `skyloc` with RUST_BACKTRACE=1, killed after `limit` (a hang fails).
+fn skyloc_within(args: &[&str], limit: std::time::Duration) -> Output {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_skyloc"))
+        .args(args)
+        .env("RUST_BACKTRACE", "1")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = std::time::Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            panic!("skyloc {args:?} still running after {limit:?}");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
+/// Exit 2, one line on stderr naming `name`, no panic text, no doubled
+/// OS message.
+fn assert_clean_bad_input(r: &Output, name: &str) {
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(2), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(err.contains(name), "{err}");
+    assert!(
+        !err.contains("panicked") && !err.contains("backtrace"),
+        "{err}"
+    );
+    if let Some(i) = err.find("(os error") {
+        assert!(!err[i + 1..].contains("(os error"), "doubled: {err}");
+    }
+}
+
+#[cfg(unix)]
+#[test]
+fn hostile_inputs_get_one_clean_line_and_never_hang_or_panic() {
+    use std::time::Duration;
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n);
+    let s = |q: &Path| q.to_str().unwrap().to_owned();
+    let limit = Duration::from_secs(60);
+    // Special files: a device behind a link, a FIFO, a link loop, a folder.
+    std::os::unix::fs::symlink("/dev/zero", p("z.ply")).unwrap();
+    std::os::unix::fs::symlink("/dev/urandom", p("u.xyz")).unwrap();
+    let fifo = Command::new("mkfifo")
+        .arg(p("f.ply"))
+        .status()
+        .is_ok_and(|st| st.success());
+    std::os::unix::fs::symlink(p("b.pcd"), p("a.pcd")).unwrap();
+    std::os::unix::fs::symlink(p("a.pcd"), p("b.pcd")).unwrap();
+    std::fs::create_dir(p("d.las")).unwrap();
+    let mut cases = vec!["z.ply", "u.xyz", "a.pcd", "d.las", "missing.ply"];
+    if fifo {
+        cases.push("f.ply");
+    }
+    for name in cases {
+        let r = skyloc_within(&["info", &s(&p(name))], limit);
+        assert_clean_bad_input(&r, name);
+    }
+    let r = skyloc_within(&["info", &s(&p("a.pcd"))], limit);
+    assert!(String::from_utf8_lossy(&r.stderr).contains("loop"));
+    // An empty list, a lone .pts count: refused, and convert writes nothing.
+    std::fs::write(p("empty.xyz"), b"").unwrap();
+    std::fs::write(p("count.pts"), b"12\n").unwrap();
+    for name in ["empty.xyz", "count.pts"] {
+        let out = p("out.ply");
+        let r = skyloc_within(&["convert", &s(&p(name)), &s(&out)], limit);
+        assert_clean_bad_input(&r, name);
+        assert!(!out.exists());
+    }
+    // Corrupt LAZ point data: the decoder's panic is caught quietly.
+    if let Some(laz) = shared("laspy/append-bug.laz") {
+        let src = std::fs::read(laz).unwrap();
+        let mut rng = skyloc_core::rng::SplitMix64::new(3);
+        let mut caught = 0;
+        for k in 0..12 {
+            let mut b = src.clone();
+            let at = 18_000 + 900 * k;
+            for v in &mut b[at..at + 64] {
+                *v = (rng.next_u64() & 0xFF) as u8;
+            }
+            let f = p(&format!("m{k}.laz"));
+            std::fs::write(&f, &b).unwrap();
+            let r = skyloc_within(&["info", &s(&f)], limit);
+            if r.status.success() {
+                continue;
+            }
+            assert_clean_bad_input(&r, &format!("m{k}.laz"));
+            caught += usize::from(String::from_utf8_lossy(&r.stderr).contains("decoder failed"));
+        }
+        assert!(caught > 0, "no mutant reached the decoder's panic");
+    }
+    // A truncated JPEG ortho: refused by name, not rendered as grey.
+    if let Some(a) = shared("autzen") {
+        let jpg = std::fs::read(a.join("autzen.jpg")).unwrap();
+        std::fs::write(p("t.jpg"), &jpg[..447_790]).unwrap();
+        std::fs::copy(a.join("autzen.wld"), p("t.wld")).unwrap();
+        let r = skyloc_within(
+            &[
+                "sim",
+                "scene",
+                "--ortho",
+                &s(&p("t.jpg")),
+                "--crs-wkt",
+                &s(&a.join("autzen-srs.wkt")),
+                "--cloud",
+                &s(&a.join("autzen_trim.laz")),
+                "--cloud-cell",
+                "4",
+                "-o",
+                &s(&p("scene")),
+            ],
+            limit,
+        );
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert_clean_bad_input(&r, "t.jpg");
+        assert!(err.contains("corrupt or truncated JPEG"), "{err}");
+    }
+}

@@ -136,6 +136,17 @@ impl fmt::Display for Crs {
     }
 }
 
+/// A CRS in words for messages: its [`Display`](fmt::Display) form, or
+/// "no CRS" when there is none (never Rust debug output).
+pub fn label(crs: Option<&Crs>) -> String {
+    crs.map_or_else(|| "no CRS".to_owned(), ToString::to_string)
+}
+
+/// An EPSG code in words for messages: `EPSG:32615`, or "no EPSG code".
+pub fn epsg_label(code: Option<u32>) -> String {
+    code.map_or_else(|| "no EPSG code".to_owned(), |c| format!("EPSG:{c}"))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -6,9 +6,79 @@ use std::fs;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-/// Read a whole file; the error names the file.
+/// Open an input file for reading, refusing what is not a regular file
+/// (a directory, a device such as `/dev/zero`, a FIFO that would block, a
+/// socket), through symbolic links; the error names the file and says what
+/// it is. A symbolic-link loop is named as such, not as a missing file.
+pub fn open_regular(path: &Path) -> Result<fs::File> {
+    regular_file(path).map_err(|e| Error::io(path, e))
+}
+
+/// [`open_regular`] with a plain I/O error (for crates with their own
+/// error type): the message says what the file is.
+pub fn regular_file(path: &Path) -> std::io::Result<fs::File> {
+    let meta = fs::metadata(path).map_err(|e| {
+        if e.raw_os_error() == Some(ELOOP) {
+            std::io::Error::new(e.kind(), "a loop of symbolic links")
+        } else {
+            e
+        }
+    })?;
+    if !meta.is_file() {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            format!("not a regular file ({})", file_kind(&meta)),
+        ));
+    }
+    fs::File::open(path)
+}
+
+/// The whole of a regular file ([`regular_file`]), as a plain I/O error.
+pub fn read_regular(path: &Path) -> std::io::Result<Vec<u8>> {
+    let mut file = regular_file(path)?;
+    let mut bytes = Vec::new();
+    std::io::Read::read_to_end(&mut file, &mut bytes)?;
+    Ok(bytes)
+}
+
+/// The whole of a regular file as UTF-8 ([`regular_file`]); invalid UTF-8
+/// is an `InvalidData` error, as with `std::fs::read_to_string`.
+pub fn read_regular_to_string(path: &Path) -> std::io::Result<String> {
+    String::from_utf8(read_regular(path)?)
+        .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e))
+}
+
+/// `ELOOP` on Linux and the BSDs' common value differs; Linux's is 40.
+#[cfg(target_os = "linux")]
+const ELOOP: i32 = 40;
+#[cfg(not(target_os = "linux"))]
+const ELOOP: i32 = 62;
+
+/// What a non-regular file is, in words.
+fn file_kind(meta: &fs::Metadata) -> &'static str {
+    let t = meta.file_type();
+    if t.is_dir() {
+        return "a directory";
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        if t.is_fifo() {
+            return "a FIFO";
+        }
+        if t.is_char_device() || t.is_block_device() {
+            return "a device";
+        }
+        if t.is_socket() {
+            return "a socket";
+        }
+    }
+    "a special file"
+}
+
+/// Read a whole regular file ([`open_regular`]); the error names the file.
 pub fn read_file(path: &Path) -> Result<Vec<u8>> {
-    fs::read(path).map_err(|e| Error::io(path, e))
+    read_regular(path).map_err(|e| Error::io(path, e))
 }
 
 /// Read a whole file as UTF-8 text; the error names the file.
@@ -30,8 +100,9 @@ pub fn write_atomic<F>(path: &Path, body: F) -> Result<()>
 where
     F: FnOnce(&mut BufWriter<fs::File>) -> Result<()>,
 {
+    sweep_stale_temps(path);
     let tmp = temp_path(path);
-    let file = fs::File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
+    let file = fs::File::create(&tmp).map_err(|e| Error::io(path, e))?;
     let mut writer = BufWriter::with_capacity(1 << 20, file);
     let outcome = body(&mut writer).and_then(|()| {
         writer.flush().map_err(|e| Error::io(path, e))?;
@@ -57,6 +128,41 @@ pub fn write_bytes_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     write_atomic(path, |w| w.write_all(bytes).map_err(|e| Error::io(path, e)))
 }
 
+/// Removes the temp files an interrupted earlier write of `path` left
+/// (`.{name}.tmp-{pid}` of a process that no longer runs). Best effort:
+/// a file that cannot be removed stays. Only where a process's liveness
+/// can be told (`/proc`); elsewhere nothing is removed.
+fn sweep_stale_temps(path: &Path) {
+    let Some(name) = path.file_name().map(|n| n.to_string_lossy().into_owned()) else {
+        return;
+    };
+    let prefix = format!(".{name}.tmp-");
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let proc_root = Path::new("/proc/self");
+    if !proc_root.exists() {
+        return;
+    }
+    let Ok(entries) = fs::read_dir(dir) else {
+        return;
+    };
+    let me = std::process::id();
+    for e in entries.flatten() {
+        let file = e.file_name().to_string_lossy().into_owned();
+        let Some(pid) = file
+            .strip_prefix(&prefix)
+            .and_then(|p| p.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        if pid != me && !Path::new("/proc").join(pid.to_string()).exists() {
+            let _ = fs::remove_file(e.path());
+        }
+    }
+}
+
 fn temp_path(path: &Path) -> PathBuf {
     let name = path
         .file_name()
@@ -75,6 +181,71 @@ pub fn extension_lower(path: &Path) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn a_rewrite_sweeps_the_temp_files_of_dead_writers_only() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("o.pcd");
+        // A dead writer (pid beyond the kernel's limit), a live one (us:
+        // another of our writes may be in flight), another file's temp.
+        let dead = dir.path().join(".o.pcd.tmp-4294967");
+        let live = dir
+            .path()
+            .join(format!(".o.pcd.tmp-{}", std::process::id()));
+        let other = dir.path().join(".p.pcd.tmp-4294967");
+        for f in [&dead, &live, &other] {
+            fs::write(f, b"half").unwrap();
+        }
+        write_bytes_atomic(&out, b"whole").unwrap();
+        assert!(!dead.exists());
+        assert!(other.exists());
+        assert_eq!(fs::read(&out).unwrap(), b"whole");
+        // Our own pid's temp is the one write_atomic itself used and renamed.
+        assert!(!live.exists());
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn special_files_are_refused_by_name_before_any_read() {
+        let dir = tempfile::tempdir().unwrap();
+        // A symbolic link to a device that never ends.
+        let z = dir.path().join("z.ply");
+        std::os::unix::fs::symlink("/dev/zero", &z).unwrap();
+        let e = read_file(&z).unwrap_err().to_string();
+        assert!(
+            e.contains("z.ply") && e.contains("not a regular file (a device)"),
+            "{e}"
+        );
+        // A FIFO: opening it would block; refused first.
+        let f = dir.path().join("f.ply");
+        let ok = std::process::Command::new("mkfifo")
+            .arg(&f)
+            .status()
+            .is_ok_and(|s| s.success());
+        if ok {
+            let e = read_file(&f).unwrap_err().to_string();
+            assert!(e.contains("a FIFO"), "{e}");
+        }
+        // A directory, a loop of links, a missing file.
+        let e = read_file(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("a directory"), "{e}");
+        let (a, b) = (dir.path().join("a.ply"), dir.path().join("b.ply"));
+        std::os::unix::fs::symlink(&b, &a).unwrap();
+        std::os::unix::fs::symlink(&a, &b).unwrap();
+        let e = read_file(&a).unwrap_err().to_string();
+        assert!(e.contains("a loop of symbolic links"), "{e}");
+        let e = read_file(&dir.path().join("none.ply"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("none.ply"), "{e}");
+        // A regular file through a link reads.
+        let real = dir.path().join("real.txt");
+        fs::write(&real, b"x").unwrap();
+        let l = dir.path().join("l.txt");
+        std::os::unix::fs::symlink(&real, &l).unwrap();
+        assert_eq!(read_file(&l).unwrap(), b"x");
+    }
 
     #[test]
     fn atomic_write_leaves_nothing_on_failure() {

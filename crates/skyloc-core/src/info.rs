@@ -67,18 +67,9 @@ const RASTER_EXTENSIONS: &[&str] = &["tif", "tiff", "gtiff", "png", "jpg", "jpeg
 /// bounds are those of the decoded points, not of a header's claims);
 /// rasters are read header-only.
 pub fn inspect(path: &Path) -> Result<FileInfo> {
-    if !path.exists() {
-        return Err(Error::io(
-            path,
-            std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
-        ));
-    }
-    if path.is_dir() {
-        return Err(Error::io(
-            path,
-            std::io::Error::new(std::io::ErrorKind::InvalidInput, "is a directory"),
-        ));
-    }
+    // Missing, a link loop, a directory, a device or a FIFO: named here,
+    // before any reader opens it.
+    drop(crate::fsutil::open_regular(path)?);
     let ext = extension_lower(path);
     if RASTER_EXTENSIONS.contains(&ext.as_str()) {
         return inspect_raster(path, &ext);

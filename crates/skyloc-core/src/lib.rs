@@ -28,6 +28,7 @@ pub mod error;
 pub mod flight;
 pub mod fsutil;
 pub mod geodesy;
+pub mod guard;
 pub mod info;
 pub mod pointcloud;
 pub mod polygon;

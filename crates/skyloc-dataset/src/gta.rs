@@ -453,7 +453,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("same-area-drone2sate-train.json");
         write_pairs(&p, std::slice::from_ref(&r)).unwrap();
-        let text = std::fs::read_to_string(&p).unwrap();
+        let text = skyloc_core::fsutil::read_regular_to_string(&p).unwrap();
         for key in [
             "\"drone_img_dir\"",
             "\"drone_img_name\"",
@@ -479,7 +479,10 @@ mod tests {
         assert_eq!(back, vec![r.clone()]);
         // Deterministic bytes.
         write_pairs(&p, &back).unwrap();
-        assert_eq!(std::fs::read_to_string(&p).unwrap(), text);
+        assert_eq!(
+            skyloc_core::fsutil::read_regular_to_string(&p).unwrap(),
+            text
+        );
     }
 
     #[test]
@@ -525,7 +528,7 @@ mod tests {
         let p = dir.path().join("v.json");
         write_visloc_pairs(&p, std::slice::from_ref(&r)).unwrap();
         assert!(
-            std::fs::read_to_string(&p)
+            skyloc_core::fsutil::read_regular_to_string(&p)
                 .unwrap()
                 .contains("pair_pos_sate_loc_lat_lon_list")
         );

@@ -755,8 +755,9 @@ impl MapSource {
             }
             if rasters[i].crs != rasters[0].crs {
                 return Err(Error::params(format!(
-                    "map source: raster {i} CRS {:?} differs from raster 0 ({:?})",
-                    rasters[i].crs, rasters[0].crs
+                    "map source: raster {i} CRS {} differs from raster 0 ({})",
+                    skyloc_core::crs::label(rasters[i].crs.as_ref()),
+                    skyloc_core::crs::label(rasters[0].crs.as_ref())
                 )));
             }
         }
@@ -1204,8 +1205,8 @@ pub fn cut_tiles_part(
         TileScheme::WebMercator { zooms } => {
             let g = crs.and_then(geographic).ok_or_else(|| {
                 Error::params(format!(
-                    "tiles: Web Mercator tiles need a map CRS convertible to lon/lat (UTM EPSG 326xx/327xx or EPSG:4326); this map has {:?}",
-                    crs
+                    "tiles: Web Mercator tiles need a map CRS convertible to lon/lat (UTM EPSG 326xx/327xx or EPSG:4326); this map has {}",
+                    skyloc_core::crs::label(crs)
                 ))
             })?;
             let crs_v = crs.cloned();

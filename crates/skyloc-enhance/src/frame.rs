@@ -185,7 +185,7 @@ impl Frame {
 /// Reads an 8- or 16-bit grey or RGB image (PNG, JPEG, TIFF). Alpha is
 /// dropped; grey+alpha becomes grey. Errors name the file.
 pub fn read_image(path: &Path) -> Result<(Frame, BitDepth)> {
-    let bytes = std::fs::read(path).map_err(|source| Error::Io {
+    let bytes = skyloc_core::fsutil::read_regular(path).map_err(|source| Error::Io {
         path: path.to_path_buf(),
         source,
     })?;

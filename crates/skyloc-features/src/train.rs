@@ -642,13 +642,14 @@ pub fn load_run_model_bytes(
     opts: &InferOptions,
 ) -> Result<(Model, usize, Vec<u8>)> {
     let config_path = run_dir.join(CONFIG_FILE);
-    let text = std::fs::read_to_string(&config_path).map_err(|e| Error::io(&config_path, e))?;
+    let text = skyloc_core::fsutil::read_regular_to_string(&config_path)
+        .map_err(|e| Error::io(&config_path, e))?;
     let params: TrainFeaturesParams = serde_json::from_str(&text).map_err(|e| Error::Param {
         name: "features run",
         reason: format!("{}: {e}", config_path.display()),
     })?;
     let path = run_dir.join(DEPLOY_ONNX);
-    let bytes = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
+    let bytes = skyloc_core::fsutil::read_regular(&path).map_err(|e| Error::io(&path, e))?;
     let model = Model::from_bytes(&bytes, &path.display().to_string(), opts)?;
     Ok((model, params.size, bytes))
 }

@@ -143,7 +143,7 @@ pub struct LearnedDetector {
 impl LearnedDetector {
     /// Loads the model at `path` and checks its contract.
     pub fn load(path: &Path, opts: &InferOptions, params: LearnedParams) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|e| skyloc_core::Error::io(path, e))?;
+        let bytes = skyloc_core::fsutil::read_file(path)?;
         let label = format!("learned:{}", blake3::hash(&bytes).to_hex());
         let model = Model::from_bytes(&bytes, &path.display().to_string(), opts)?;
         Self::from_model(model, params, label)

@@ -68,7 +68,7 @@ impl Error {
 
 /// Reads a whole file, naming it in the error.
 pub(crate) fn read_bytes(path: &std::path::Path) -> Result<Vec<u8>> {
-    std::fs::read(path).map_err(|source| Error::Io {
+    skyloc_core::fsutil::read_regular(path).map_err(|source| Error::Io {
         path: path.to_path_buf(),
         source,
     })

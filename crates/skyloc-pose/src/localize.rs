@@ -270,7 +270,8 @@ pub struct MapIndex {
 /// `bounds` in the map frame).
 pub fn read_tiles(dataset: &Path) -> Result<Vec<Tile>> {
     let path = dataset.join(TILES_JSON);
-    let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+    let text =
+        skyloc_core::fsutil::read_regular_to_string(&path).map_err(|e| Error::io(&path, e))?;
     let v: serde_json::Value =
         serde_json::from_str(&text).map_err(|e| Error::input(&path, e.to_string()))?;
     let list = v["tiles"]

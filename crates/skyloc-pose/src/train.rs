@@ -440,7 +440,7 @@ struct FrameIdentity {
 /// trained on the old one; the same frames moved to another folder do.
 fn training_data_identity(samples: &[PoseSample], variants: bool) -> Result<Vec<FrameIdentity>> {
     let digest = |path: &Path| -> Result<String> {
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let bytes = skyloc_core::fsutil::read_regular(path).map_err(|e| Error::io(path, e))?;
         Ok(blake3::hash(&bytes).to_hex().to_string())
     };
     samples

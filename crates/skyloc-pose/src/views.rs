@@ -247,8 +247,8 @@ impl ViewIndex {
     pub fn read(dir: &Path) -> Result<Self> {
         let jp = dir.join(VIEWS_JSON);
         let np = dir.join(VIEWS_NPY);
-        let json = std::fs::read(&jp).map_err(|e| Error::io(&jp, e))?;
-        let npy = std::fs::read(&np).map_err(|e| Error::io(&np, e))?;
+        let json = skyloc_core::fsutil::read_regular(&jp).map_err(|e| Error::io(&jp, e))?;
+        let npy = skyloc_core::fsutil::read_regular(&np).map_err(|e| Error::io(&np, e))?;
         Self::from_parts(&json, &npy, dir)
     }
 

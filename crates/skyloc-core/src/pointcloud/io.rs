@@ -61,7 +61,7 @@ impl Format {
         if let Some(f) = Self::from_extension(path) {
             return Some(f);
         }
-        let file = std::fs::File::open(path).ok()?;
+        let file = fsutil::open_regular(path).ok()?;
         let mut head = Vec::new();
         std::io::Read::read_to_end(&mut std::io::Read::take(file, SNIFF_LEN), &mut head).ok()?;
         Self::sniff(&head)

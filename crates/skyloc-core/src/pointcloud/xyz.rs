@@ -8,7 +8,11 @@
 //!   `//X,Y,Z,R,G,B`): columns are then taken by name (`x y z`,
 //!   `r g b`/`red green blue`, `nx ny nz`/`normal_x ...`,
 //!   `intensity`/`i`, `classification`/`class`, case-insensitive);
-//! * a single integer (the point count of `.pts` files), ignored.
+//! * a single integer (the point count of `.pts` files), checked against
+//!   the points that follow.
+//!
+//! A file with no point line (empty, only comments, only a header or a
+//! count) is an error, as an empty file is in every other format.
 //!
 //! Without a header, the number of values on the first point line decides:
 //! 3 `x y z`, 4 `x y z intensity`, 6 `x y z r g b`, 7 `x y z intensity r g
@@ -115,12 +119,15 @@ pub fn read_bytes(bytes: &[u8]) -> Result<PointCloud, ParseError> {
     let mut pos = 0usize;
     let mut line_no = 0u64;
     let mut names: Option<Vec<String>> = None;
-    let mut seen_count_line = false;
+    let mut count_line: Option<(u64, u64)> = None;
     // Find the first point line, reading a header or count line before it.
     let (start, first_line, ncols) = loop {
         let rest = bytes.get(pos..).unwrap_or_default();
         if rest.is_empty() {
-            return Ok(PointCloud::default());
+            return Err(ParseError::new(
+                Location::Line(line_no.max(1)),
+                "no points: the file holds no point line",
+            ));
         }
         let end = rest.iter().position(|&b| b == b'\n');
         let line = rest.get(..end.unwrap_or(rest.len())).unwrap_or_default();
@@ -154,8 +161,14 @@ pub fn read_bytes(bytes: &[u8]) -> Result<PointCloud, ParseError> {
             names = Some(header_names(line));
             continue;
         }
-        if toks.len() == 1 && !seen_count_line && first.iter().all(u8::is_ascii_digit) {
-            seen_count_line = true;
+        if toks.len() == 1 && count_line.is_none() && first.iter().all(u8::is_ascii_digit) {
+            let n = std::str::from_utf8(first)
+                .ok()
+                .and_then(|t| t.parse::<u64>().ok())
+                .ok_or_else(|| {
+                    ParseError::new(Location::Line(line_no), "point count out of range")
+                })?;
+            count_line = Some((n, line_no));
             continue;
         }
         if toks.len() < 3 {
@@ -253,7 +266,19 @@ pub fn read_bytes(bytes: &[u8]) -> Result<PointCloud, ParseError> {
         Ok(())
     };
     let cols = io::parse_lines(text, first_line, has, usize::MAX, parse)?;
-    Ok(cols.into_cloud(None))
+    let cloud = cols.into_cloud(None);
+    if let Some((n, line)) = count_line
+        && cloud.len() as u64 != n
+    {
+        return Err(ParseError::new(
+            Location::Line(line),
+            format!(
+                "the count line says {n} points, the file holds {}",
+                cloud.len()
+            ),
+        ));
+    }
+    Ok(cloud)
 }
 
 /// Write `cloud` as text: `x y z` or `x y z r g b` per line, values
@@ -321,8 +346,15 @@ mod tests {
         let c = read_bytes(b"easting northing height red\n1 2 3 4\n").unwrap();
         assert_eq!(c.positions, vec![[1.0, 2.0, 3.0]]);
         assert!(c.colors.is_none());
-        assert!(read_bytes(b"").unwrap().is_empty());
-        assert!(read_bytes(b"# only comments\n\n").unwrap().is_empty());
+        // No point line: an error, as an empty file is in every format.
+        for empty in [&b""[..], b"# only comments\n\n", b"42\n", b"x y z\n"] {
+            let e = read_bytes(empty).unwrap_err().to_string();
+            assert!(e.contains("no points"), "{e}");
+        }
+        // A .pts count must match the points.
+        assert_eq!(read_bytes(b"2\n1 2 3\n4 5 6\n").unwrap().len(), 2);
+        let e = read_bytes(b"3\n1 2 3\n4 5 6\n").unwrap_err().to_string();
+        assert!(e.contains("says 3 points") && e.contains("holds 2"), "{e}");
     }
 
     #[test]
@@ -372,16 +404,17 @@ mod tests {
             want.classification = None;
             let mut out = Vec::new();
             write(&mut out, &cloud, Precision::F64, sep).unwrap();
-            let back = read_bytes(&out).unwrap();
             if cloud.is_empty() {
-                prop_assert!(back.is_empty());
+                // An empty list is not a readable file.
+                prop_assert!(read_bytes(&out).is_err());
             } else {
+                let back = read_bytes(&out).unwrap();
                 prop_assert_eq!(&back, &want);
+                let mut out = Vec::new();
+                write(&mut out, &cloud, Precision::F32, sep).unwrap();
+                let back = read_bytes(&out).unwrap();
+                prop_assert_eq!(positions_f32(&back), positions_f32(&cloud));
             }
-            let mut out = Vec::new();
-            write(&mut out, &cloud, Precision::F32, sep).unwrap();
-            let back = read_bytes(&out).unwrap();
-            prop_assert_eq!(positions_f32(&back), positions_f32(&cloud));
         }
     }
 

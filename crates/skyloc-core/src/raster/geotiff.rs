@@ -15,6 +15,10 @@
 //! `GeographicTypeGeoKey` (EPSG code), and the citation keys (a CRS name, or
 //! an `ESRI PE String = <WKT>`). `GDAL_NODATA` gives the nodata value. Ground
 //! control points without a pixel scale are not a georeference here.
+//! `VerticalUnitsGeoKey` is honoured: heights declared in international or
+//! US survey feet are converted to metres when read as floats, unless the
+//! horizontal unit (`ProjLinearUnitsGeoKey`) is that same unit (the map
+//! then keeps one unit on every axis); any other declared unit is an error.
 //!
 //! Writing produces a GeoTIFF that GDAL reads: single- or multi-band `f32`
 //! (or `u8`) samples, strips or tiles, uncompressed, Deflate, LZW or
@@ -75,6 +79,12 @@ mod geokey {
     pub const PROJECTED_CS_TYPE: u16 = 3072;
     pub const PCS_CITATION: u16 = 3073;
     pub const PROJECTION: u16 = 3074;
+    pub const PROJ_LINEAR_UNITS: u16 = 3076;
+    pub const VERTICAL_UNITS: u16 = 4099;
+    /// EPSG unit codes: metre, international foot, US survey foot.
+    pub const UNIT_METRE: u16 = 9001;
+    pub const UNIT_FOOT: u16 = 9002;
+    pub const UNIT_US_SURVEY_FOOT: u16 = 9003;
 
     pub const MODEL_PROJECTED: u16 = 1;
     pub const MODEL_GEOGRAPHIC: u16 = 2;
@@ -148,6 +158,23 @@ pub struct GeoReference {
     pub crs: Option<Crs>,
     /// The `GDAL_NODATA` value.
     pub nodata: Option<f64>,
+    /// `VerticalUnitsGeoKey` as metres per unit, when it declares a unit
+    /// other than the metre that the horizontal unit
+    /// (`ProjLinearUnitsGeoKey`) does not share: float samples are
+    /// converted to metres on reading. `None`: heights are kept as stored
+    /// (metres, or the map's own unit when both axes share it).
+    pub vertical_to_metres: Option<f64>,
+}
+
+/// Metres per unit of the EPSG unit codes a GeoTIFF may declare for
+/// heights; `None` for a code not supported here.
+fn metres_per_unit_code(code: u16) -> Option<f64> {
+    match code {
+        geokey::UNIT_METRE => Some(1.0),
+        geokey::UNIT_FOOT => Some(0.3048),
+        geokey::UNIT_US_SURVEY_FOOT => Some(1200.0 / 3937.0),
+        _ => None,
+    }
 }
 
 /// Why reading failed: a malformed file or an unsupported feature.
@@ -573,7 +600,24 @@ fn georef_from_tags(tags: &GeoTags) -> std::result::Result<GeoReference, ParseEr
             }
         }
     };
-    Ok(GeoReference { geo, crs, nodata })
+    let vertical_to_metres = match key_short(&keys, geokey::VERTICAL_UNITS) {
+        None | Some(geokey::USER_DEFINED) => None,
+        Some(code) => {
+            let k = metres_per_unit_code(code).ok_or_else(|| {
+                geo_fail(format!(
+                    "VerticalUnitsGeoKey declares unit EPSG:{code}, which skyloc does not convert (metre 9001, foot 9002, US survey foot 9003)"
+                ))
+            })?;
+            let shared = key_short(&keys, geokey::PROJ_LINEAR_UNITS) == Some(code);
+            (code != geokey::UNIT_METRE && !shared).then_some(k)
+        }
+    };
+    Ok(GeoReference {
+        geo,
+        crs,
+        nodata,
+        vertical_to_metres,
+    })
 }
 
 fn transform_from_tags(tags: &GeoTags) -> std::result::Result<Option<GeoTransform>, ParseError> {
@@ -1056,6 +1100,15 @@ pub(crate) fn decode_f32(data: &[u8]) -> std::result::Result<Raster<f32>, Failur
     let mut data = to_f32(result);
     if header.planar == value::PLANAR_SEPARATE {
         data = interleave(data, header.bands);
+    }
+    if let Some(k) = header.georef.vertical_to_metres {
+        // Heights declared in feet: metres, nodata left as it is.
+        let nodata = header.georef.nodata;
+        for v in &mut data {
+            if v.is_finite() && nodata.is_none_or(|n| f64::from(*v) != n) {
+                *v = (f64::from(*v) * k) as f32;
+            }
+        }
     }
     Ok(raster_from(header, data))
 }
@@ -2080,6 +2133,68 @@ mod tests {
             assert_eq!(r.nodata, Some(65535.0));
             assert!(!r.is_valid(65535.0));
         }
+    }
+
+    /// A 2 x 1 float DSM (heights 100 and nodata -9999) whose GeoKeys
+    /// declare `vertical` (and, when given, the horizontal `linear`) unit.
+    fn dsm_with_units(vertical: u64, linear: Option<u64>) -> Vec<u8> {
+        let pixels: Vec<u8> = [100.0f32, -9999.0]
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
+        let mut keys: Vec<u64> = vec![
+            1, 1, 0, 0, 1024, 0, 1, 1, 3072, 0, 1, 32615, 4099, 0, 1, vertical,
+        ];
+        if let Some(l) = linear {
+            keys.extend([3076, 0, 1, l]);
+        }
+        keys[3] = ((keys.len() - 4) / 4) as u64;
+        let entries = vec![
+            (tag::IMAGE_WIDTH, 3, vec![2]),
+            (tag::IMAGE_LENGTH, 3, vec![1]),
+            (tag::BITS_PER_SAMPLE, 3, vec![32]),
+            (tag::COMPRESSION, 3, vec![1]),
+            (tag::PHOTOMETRIC, 3, vec![1]),
+            (tag::ROWS_PER_STRIP, 3, vec![1]),
+            (tag::SAMPLE_FORMAT, 3, vec![3]),
+            (tag::MODEL_PIXEL_SCALE, 12, doubles(&[1.0, 1.0, 0.0])),
+            (
+                tag::MODEL_TIEPOINT,
+                12,
+                doubles(&[0.0, 0.0, 0.0, 500000.0, 5000000.0, 0.0]),
+            ),
+            (tag::GEO_KEY_DIRECTORY, 3, keys),
+            (tag::GDAL_NODATA, 2, ascii("-9999")),
+        ];
+        hand_tiff(false, &entries, &pixels)
+    }
+
+    #[test]
+    fn declared_vertical_units_are_honoured_or_refused() {
+        // Feet over a metric CRS: converted to metres; nodata kept.
+        let r = read_bytes_f32(&dsm_with_units(9002, None)).unwrap();
+        assert_eq!(r.data, vec![30.48, -9999.0]);
+        let us = read_bytes_f32(&dsm_with_units(9003, None)).unwrap();
+        assert!((f64::from(us.data[0]) - 100.0 * 1200.0 / 3937.0).abs() < 1e-4);
+        // Metres, or feet shared with the horizontal unit: as stored.
+        assert_eq!(
+            read_bytes_f32(&dsm_with_units(9001, None)).unwrap().data[0],
+            100.0
+        );
+        assert_eq!(
+            read_bytes_f32(&dsm_with_units(9002, Some(9002)))
+                .unwrap()
+                .data[0],
+            100.0
+        );
+        // A unit skyloc does not convert (nautical mile): a clear error.
+        let e = read_bytes_f32(&dsm_with_units(9030, None))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("VerticalUnitsGeoKey") && e.contains("9030"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -12,7 +12,6 @@ use super::{GeoTransform, Raster};
 use crate::crs::Crs;
 use crate::elevation::ElevationModel;
 use crate::{Error, Location, Result, fsutil};
-use std::fs::File;
 use std::io::{BufReader, Cursor, Read};
 use std::path::Path;
 
@@ -52,7 +51,7 @@ const MIN_IMAGE_ALLOC: u64 = 512 << 20;
 const MAX_IMAGE_ALLOC: u64 = 32 << 30;
 
 fn read_magic(path: &Path) -> Result<Vec<u8>> {
-    let file = File::open(path).map_err(|e| Error::io(path, e))?;
+    let file = fsutil::open_regular(path)?;
     let mut magic = Vec::with_capacity(MAGIC_LEN);
     file.take(MAGIC_LEN as u64)
         .read_to_end(&mut magic)
@@ -67,7 +66,7 @@ pub fn read_info(path: impl AsRef<Path>) -> Result<RasterInfo> {
     let path = path.as_ref();
     let magic = read_magic(path)?;
     let mut info = if geotiff::is_tiff(&magic) {
-        let file = File::open(path).map_err(|e| Error::io(path, e))?;
+        let file = fsutil::open_regular(path)?;
         let len = file.metadata().map_err(|e| Error::io(path, e))?.len();
         geotiff::info_from(BufReader::new(file), len).map_err(|f| f.in_file(path))?
     } else {
@@ -167,7 +166,7 @@ fn sample_type_of(color: image::ColorType) -> &'static str {
 
 fn image_info(path: &Path) -> Result<RasterInfo> {
     use image::ImageDecoder;
-    let file = File::open(path).map_err(|e| Error::io(path, e))?;
+    let file = fsutil::open_regular(path)?;
     let len = file.metadata().map_err(|e| Error::io(path, e))?.len();
     let mut reader = image::ImageReader::new(BufReader::new(file))
         .with_guessed_format()
@@ -190,7 +189,35 @@ fn image_info(path: &Path) -> Result<RasterInfo> {
     })
 }
 
+/// The first bytes of every JPEG (SOI and the first marker's prefix).
+const JPEG_MAGIC: [u8; 3] = [0xFF, 0xD8, 0xFF];
+
+/// Decodes a JPEG's entropy-coded data in strict mode and errors on any
+/// fault: the `image` crate's decoder is lenient and turns a truncated or
+/// bit-flipped file into grey or garbage pixels without a word, which a
+/// map must never be.
+fn check_jpeg(path: &Path, bytes: &[u8]) -> Result<()> {
+    let options = zune_core::options::DecoderOptions::default()
+        .set_strict_mode(true)
+        .set_max_width(usize::MAX)
+        .set_max_height(usize::MAX);
+    let mut d = zune_jpeg::JpegDecoder::new_with_options(
+        zune_core::bytestream::ZCursor::new(bytes),
+        options,
+    );
+    d.decode().map(drop).map_err(|e| {
+        Error::parse(
+            path,
+            crate::Location::Byte(0),
+            format!("corrupt or truncated JPEG ({e})"),
+        )
+    })
+}
+
 fn decode_image(path: &Path, bytes: &[u8]) -> Result<image::DynamicImage> {
+    if bytes.starts_with(&JPEG_MAGIC) {
+        check_jpeg(path, bytes)?;
+    }
     let mut reader = image::ImageReader::new(Cursor::new(bytes))
         .with_guessed_format()
         .map_err(|e| Error::io(path, e))?;
@@ -304,6 +331,42 @@ impl ElevationModel for Dsm {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn truncated_or_bit_flipped_jpegs_are_refused_and_real_ones_read() {
+        let Some(dir) = crate::testing::shared_data("autzen") else {
+            eprintln!("skipped: ../shared/data/autzen not found");
+            return;
+        };
+        let src = dir.join("autzen.jpg");
+        let good = read_u8(&src).unwrap();
+        assert_eq!((good.width, good.height), (3248, 4385));
+        if let Some(b) = crate::testing::shared_data("brighton/images") {
+            for e in std::fs::read_dir(b).unwrap().flatten() {
+                read_u8(e.path()).unwrap_or_else(|err| panic!("{err}"));
+            }
+        }
+        let bytes = std::fs::read(&src).unwrap();
+        let tmp = tempfile::tempdir().unwrap();
+        // The audit's case: the first 447,790 bytes (it decoded as grey).
+        let t = tmp.path().join("t.jpg");
+        std::fs::write(&t, &bytes[..447_790]).unwrap();
+        let e = read_u8(&t).unwrap_err().to_string();
+        assert!(
+            e.contains("t.jpg") && e.contains("corrupt or truncated JPEG"),
+            "{e}"
+        );
+        // Bytes flipped inside the entropy-coded data.
+        let mut flipped = bytes.clone();
+        let mid = flipped.len() / 2;
+        for b in &mut flipped[mid..mid + 64] {
+            *b ^= 0x5A;
+        }
+        let f = tmp.path().join("f.jpg");
+        std::fs::write(&f, &flipped).unwrap();
+        let e = read_u8(&f).unwrap_err().to_string();
+        assert!(e.contains("corrupt or truncated JPEG"), "{e}");
+    }
     use crate::raster::geotiff::{WriteOptions, encode_f32};
     use crate::testing::shared_data;
 

@@ -564,9 +564,9 @@ fn open_map(input: &BuildInput) -> Result<(crate::tiles::MapSource, Vec<PathBuf>
         return Err(Error::input(
             manifest,
             format!(
-                "the ortho's CRS {:?} differs from the flight's {:?}, and one of them does not convert to lon/lat (WGS 84 UTM or EPSG:4326)",
-                map.crs(),
-                input.flight.crs
+                "the ortho's CRS {} differs from the flight's {}, and one of them does not convert to lon/lat (WGS 84 UTM or EPSG:4326)",
+                skyloc_core::crs::label(map.crs()),
+                skyloc_core::crs::label(input.flight.crs.as_ref())
             ),
         ));
     }
@@ -707,8 +707,9 @@ pub fn work(
                 return Err(Error::input(
                     path,
                     format!(
-                        "the cloud's CRS {:?} differs from the flight's {:?}",
-                        cloud.crs, input.flight.crs
+                        "the cloud's CRS {} differs from the flight's {}",
+                        skyloc_core::crs::label(cloud.crs.as_ref()),
+                        skyloc_core::crs::label(input.flight.crs.as_ref())
                     ),
                 ));
             }
@@ -1058,8 +1059,9 @@ pub fn finish(
         return Err(Error::input(
             tiles_state_dir(out),
             format!(
-                "the tiles' CRS {:?} differs from the flight's {:?} and does not convert",
-                index.crs, flight.crs
+                "the tiles' CRS {} differs from the flight's {} and does not convert",
+                skyloc_core::crs::label(index.crs.as_ref()),
+                skyloc_core::crs::label(flight.crs.as_ref())
             ),
         ));
     }
@@ -1076,8 +1078,8 @@ pub fn finish(
         return Err(Error::input(
             out,
             format!(
-                "UAV-VisLoc pair files hold lat/lon, but the map's CRS {:?} does not convert to lon/lat",
-                index.crs
+                "UAV-VisLoc pair files hold lat/lon, but the map's CRS {} does not convert to lon/lat",
+                skyloc_core::crs::label(index.crs.as_ref())
             ),
         ));
     }

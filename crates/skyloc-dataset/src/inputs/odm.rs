@@ -337,8 +337,8 @@ fn utm_zone_of(info: &RasterInfo, path: &Path) -> Result<(Crs, UtmZone)> {
         Error::input(
             path,
             format!(
-                "the orthophoto CRS {:?} is not a WGS 84 / UTM zone (EPSG 326xx/327xx)",
-                crs.epsg
+                "the orthophoto CRS {} is not a WGS 84 / UTM zone (EPSG 326xx/327xx)",
+                skyloc_core::crs::epsg_label(crs.epsg)
             ),
         )
     })?;
@@ -372,9 +372,9 @@ impl OdmSurvey {
                     return Err(Error::input(
                         dsm,
                         format!(
-                            "DSM CRS {:?} differs from the orthophoto's {:?} ({})",
-                            info.crs.as_ref().and_then(|c| c.epsg),
-                            crs.epsg,
+                            "DSM CRS {} differs from the orthophoto's {} ({})",
+                            skyloc_core::crs::epsg_label(info.crs.as_ref().and_then(|c| c.epsg)),
+                            skyloc_core::crs::epsg_label(crs.epsg),
                             ortho.display()
                         ),
                     ));
