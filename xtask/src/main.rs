@@ -38,6 +38,10 @@ enum Task {
         /// the `rerun` feature.
         #[arg(long)]
         rerun: bool,
+        /// Frames of the simulated flight (CI runs the default; 100 or more
+        /// give rates that move by at most a point per frame).
+        #[arg(long, default_value_t = DEMO_FRAMES)]
+        frames: usize,
     },
     /// Build a dataset: from a simulated procedural flight (default), a
     /// flight folder (`--flight`) or an OpenDroneMap survey (`--odm`).
@@ -56,7 +60,7 @@ enum Task {
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
-        Task::Demo { out, rerun } => demo(&out, rerun),
+        Task::Demo { out, rerun, frames } => demo(&out, rerun, frames),
         Task::Bench(task) => bench::run(task),
         Task::BuildDataset(args) => dataset::run(&args).map(|_| ()),
         Task::Eval(args) => eval::run(args),
@@ -139,10 +143,15 @@ pub fn skyloc(bin: &Path, args: &[&str]) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Frames of the demo's simulated flight.
-const DEMO_FRAMES: &str = "40";
+/// Frames of the demo's simulated flight by default (what CI runs: the
+/// night runs cost 0.5-2.5 s per frame).
+const DEMO_FRAMES: usize = 40;
 
-fn demo(out: &Path, rerun: bool) -> anyhow::Result<()> {
+fn demo(out: &Path, rerun: bool, frames: usize) -> anyhow::Result<()> {
+    if frames == 0 {
+        bail!("--frames must be at least 1");
+    }
+    let frames_s = frames.to_string();
     let bin = if rerun {
         build_skyloc_with(Profile::Dev, &["--features", "skyloc-cli/rerun"])?
     } else {
@@ -175,7 +184,7 @@ fn demo(out: &Path, rerun: bool) -> anyhow::Result<()> {
     let flight_s = flight.to_string_lossy();
     skyloc(
         &bin,
-        &["sim", "flight", "-o", &flight_s, "--frames", DEMO_FRAMES],
+        &["sim", "flight", "-o", &flight_s, "--frames", &frames_s],
     )?;
     let dataset = out.join("dataset");
     let dataset_s = dataset.to_string_lossy();
