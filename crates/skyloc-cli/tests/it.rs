@@ -1483,6 +1483,22 @@ fn hostile_inputs_get_one_clean_line_and_never_hang_or_panic() {
     }
     let r = skyloc_within(&["info", &s(&p("a.pcd"))], limit);
     assert!(String::from_utf8_lossy(&r.stderr).contains("loop"));
+    // A FIFO as a model file: refused, not waited on.
+    if fifo {
+        std::fs::write(p("frame.png"), b"not read").unwrap();
+        let r = skyloc_within(
+            &[
+                "embed",
+                &s(&p("frame.png")),
+                "--model",
+                &s(&p("f.ply")),
+                "-o",
+                &s(&p("e.npy")),
+            ],
+            limit,
+        );
+        assert_clean_bad_input(&r, "f.ply");
+    }
     // An empty list, a lone .pts count: refused, and convert writes nothing.
     std::fs::write(p("empty.xyz"), b"").unwrap();
     std::fs::write(p("count.pts"), b"12\n").unwrap();

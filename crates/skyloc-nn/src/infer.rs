@@ -110,7 +110,7 @@ pub struct Model {
 impl Model {
     /// Loads the ONNX model at `path`.
     pub fn load(path: &Path, opts: &InferOptions) -> Result<Model> {
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let bytes = crate::onnx::read_model_file(path)?;
         Self::from_bytes(&bytes, &path.display().to_string(), opts)
     }
 

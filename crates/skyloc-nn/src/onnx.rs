@@ -45,9 +45,25 @@ pub fn write_onnx(graph: &Graph, path: &Path) -> Result<()> {
     write_atomic(path, &bytes)
 }
 
+/// The bytes of the model file at `path`, refusing what is not a regular
+/// file (a FIFO would block, a device never end) before opening it.
+pub fn read_model_file(path: &Path) -> Result<Vec<u8>> {
+    let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
+    if !meta.is_file() {
+        return Err(Error::io(
+            path,
+            std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                "not a regular file (a model must be an ONNX file)",
+            ),
+        ));
+    }
+    std::fs::read(path).map_err(|e| Error::io(path, e))
+}
+
 /// Reads the [`ModelContract`] from the metadata of the ONNX file at `path`.
 pub fn read_contract(path: &Path) -> Result<ModelContract> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = read_model_file(path)?;
     let proto = decode_model(&bytes, path)?;
     contract_of(&proto, path)
 }
