@@ -128,22 +128,33 @@ pub fn write_bytes_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     write_atomic(path, |w| w.write_all(bytes).map_err(|e| Error::io(path, e)))
 }
 
-/// Removes the temp files an interrupted earlier write of `path` left
-/// (`.{name}.tmp-{pid}` of a process that no longer runs). Best effort:
-/// a file that cannot be removed stays. Only where a process's liveness
-/// can be told (`/proc`); elsewhere nothing is removed.
+/// Removes, once per folder and process, the temp files that interrupted
+/// earlier writes left there (`.{name}.tmp-{pid}` of a process that no
+/// longer runs), so a rerun into the same folder cleans up after a killed
+/// one. One listing per folder, not per write (a dataset writes thousands
+/// of tiles into one folder). Best effort: a file that cannot be removed
+/// stays. Only where a process's liveness can be told (`/proc`); elsewhere
+/// nothing is removed.
 fn sweep_stale_temps(path: &Path) {
-    let Some(name) = path.file_name().map(|n| n.to_string_lossy().into_owned()) else {
-        return;
-    };
-    let prefix = format!(".{name}.tmp-");
+    static SWEPT: std::sync::Mutex<Option<std::collections::HashSet<PathBuf>>> =
+        std::sync::Mutex::new(None);
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
     };
-    let proc_root = Path::new("/proc/self");
-    if !proc_root.exists() {
+    if !Path::new("/proc/self").exists() {
         return;
+    }
+    {
+        let Ok(mut swept) = SWEPT.lock() else {
+            return;
+        };
+        if !swept
+            .get_or_insert_with(Default::default)
+            .insert(dir.to_path_buf())
+        {
+            return;
+        }
     }
     let Ok(entries) = fs::read_dir(dir) else {
         return;
@@ -151,13 +162,14 @@ fn sweep_stale_temps(path: &Path) {
     let me = std::process::id();
     for e in entries.flatten() {
         let file = e.file_name().to_string_lossy().into_owned();
-        let Some(pid) = file
-            .strip_prefix(&prefix)
-            .and_then(|p| p.parse::<u32>().ok())
-        else {
-            continue;
-        };
-        if pid != me && !Path::new("/proc").join(pid.to_string()).exists() {
+        let pid = file
+            .strip_prefix('.')
+            .and_then(|f| f.rsplit_once(".tmp-"))
+            .and_then(|(_, pid)| pid.parse::<u32>().ok());
+        if let Some(pid) = pid
+            && pid != me
+            && !Path::new("/proc").join(pid.to_string()).exists()
+        {
             let _ = fs::remove_file(e.path());
         }
     }
@@ -184,11 +196,12 @@ mod tests {
 
     #[cfg(target_os = "linux")]
     #[test]
-    fn a_rewrite_sweeps_the_temp_files_of_dead_writers_only() {
+    fn a_write_sweeps_the_temp_files_of_dead_writers_only() {
         let dir = tempfile::tempdir().unwrap();
         let out = dir.path().join("o.pcd");
-        // A dead writer (pid beyond the kernel's limit), a live one (us:
-        // another of our writes may be in flight), another file's temp.
+        // Dead writers (pid beyond the kernel's limit) of this output and of
+        // another, and a live one (us: another of our writes may be in
+        // flight).
         let dead = dir.path().join(".o.pcd.tmp-4294967");
         let live = dir
             .path()
@@ -198,8 +211,9 @@ mod tests {
             fs::write(f, b"half").unwrap();
         }
         write_bytes_atomic(&out, b"whole").unwrap();
+        // The folder's first write sweeps every dead writer's temp file.
         assert!(!dead.exists());
-        assert!(other.exists());
+        assert!(!other.exists());
         assert_eq!(fs::read(&out).unwrap(), b"whole");
         // Our own pid's temp is the one write_atomic itself used and renamed.
         assert!(!live.exists());

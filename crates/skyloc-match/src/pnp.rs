@@ -930,6 +930,18 @@ mod tests {
         (obs, pts)
     }
 
+    /// 60 % of `obs` replaced by random observations, 1 px noise on the rest.
+    fn with_outliers(rng: &mut SplitMix64, obs: &mut [[f64; 2]], focal: [f64; 2]) {
+        for (i, o) in obs.iter_mut().enumerate() {
+            if i % 5 < 3 {
+                *o = [rng.uniform() * 1.6 - 0.8, rng.uniform() * 1.2 - 0.6];
+            } else {
+                o[0] += rng.normal() / focal[0];
+                o[1] += rng.normal() / focal[1];
+            }
+        }
+    }
+
     fn rot_err_deg(a: &Mat3, b: &Mat3) -> f64 {
         let m = mat_mul(a, &transpose(b));
         let tr = m[0][0] + m[1][1] + m[2][2];
@@ -989,14 +1001,7 @@ mod tests {
         let cam = random_camera(&mut rng);
         let (mut obs, pts) = flat_scene(&mut rng, &cam, 300);
         let focal = [800.0, 800.0];
-        for (i, o) in obs.iter_mut().enumerate() {
-            if i % 5 < 3 {
-                *o = [rng.uniform() * 1.6 - 0.8, rng.uniform() * 1.2 - 0.6];
-            } else {
-                o[0] += rng.normal() / focal[0];
-                o[1] += rng.normal() / focal[1];
-            }
-        }
+        with_outliers(&mut rng, &mut obs, focal);
         let c = Correspondences {
             observations: &obs,
             points: &pts,
@@ -1091,14 +1096,7 @@ mod tests {
         let (mut obs, pts) = scene(&mut rng, &cam, 300);
         let focal = [800.0, 800.0];
         // 1 px noise on all, 60 % replaced by random observations.
-        for (i, o) in obs.iter_mut().enumerate() {
-            if i % 5 < 3 {
-                *o = [rng.uniform() * 1.6 - 0.8, rng.uniform() * 1.2 - 0.6];
-            } else {
-                o[0] += rng.normal() / focal[0];
-                o[1] += rng.normal() / focal[1];
-            }
-        }
+        with_outliers(&mut rng, &mut obs, focal);
         let c = Correspondences {
             observations: &obs,
             points: &pts,
