@@ -9,10 +9,12 @@
 //! * `cargo xtask train` — reproduces the shipped models.
 //! * `cargo xtask bench io` — point-cloud reader throughput, side by side
 //!   with the Python/C++ references when available.
+//! * `cargo xtask tidy` — the workspace's structural rules, checked.
 
 mod bench;
 mod dataset;
 mod eval;
+mod tidy;
 mod train;
 
 use anyhow::{Context as _, bail};
@@ -55,6 +57,10 @@ enum Task {
     /// Run benchmarks and print comparison tables.
     #[command(subcommand)]
     Bench(bench::BenchTask),
+    /// Check the workspace's structural rules (dependency rule of
+    /// docs/ARCHITECTURE.md, light crates, unused dependencies, import
+    /// loops, each library crate building alone, the rerun feature).
+    Tidy(tidy::TidyArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -65,6 +71,7 @@ fn main() -> anyhow::Result<()> {
         Task::BuildDataset(args) => dataset::run(&args).map(|_| ()),
         Task::Eval(args) => eval::run(args),
         Task::Train(args) => train::run(&args),
+        Task::Tidy(args) => tidy::run(&args),
     }
 }
 

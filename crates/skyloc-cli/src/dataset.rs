@@ -155,7 +155,7 @@ pub struct BuildArgs {
 
 fn params_from(
     args: &BuildArgs,
-    flight: &skyloc_core::flight::Flight,
+    flight: &skyloc_io::flight::Flight,
 ) -> anyhow::Result<BuildParams> {
     let mut p = match &args.params {
         Some(path) => {
@@ -302,7 +302,7 @@ impl Bars {
 }
 
 fn write_imported(
-    flight: &skyloc_core::flight::Flight,
+    flight: &skyloc_io::flight::Flight,
     warnings: &[skyloc_dataset::error::Warning],
     output: &Path,
 ) -> anyhow::Result<()> {
@@ -314,7 +314,7 @@ fn write_imported(
         "wrote {} frames ({} warnings) to {}",
         flight.frames.len(),
         warnings.len(),
-        output.join(skyloc_core::flight::FLIGHT_FILE).display()
+        output.join(skyloc_io::flight::FLIGHT_FILE).display()
     );
     Ok(())
 }

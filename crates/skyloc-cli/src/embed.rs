@@ -55,8 +55,7 @@ pub fn retrieval_model(
 ) -> anyhow::Result<RetrievalModel> {
     Ok(match run {
         Some(dir) => {
-            let (model, size, bytes) = skyloc_features::train::load_run_model_bytes(dir, opts)
-                .map_err(|e| BadInput(e.to_string()))?;
+            let (model, size, bytes) = skyloc_features::train::load_run_model_bytes(dir, opts)?;
             RetrievalModel {
                 model,
                 size,
@@ -90,7 +89,7 @@ pub fn run(args: EmbedArgs) -> anyhow::Result<()> {
     let opts = crate::enhance::infer_options(&args.backend, args.threads)?;
     let (model, name, size) = match &args.model {
         Some(p) => (
-            Model::load(p, &opts).map_err(|e| BadInput(e.to_string()))?,
+            Model::load(p, &opts)?,
             p.display().to_string(),
             args.size.unwrap_or(DEFAULT_SIZE),
         ),
@@ -114,8 +113,8 @@ pub fn run(args: EmbedArgs) -> anyhow::Result<()> {
         .and_then(|i| i.normalisation.clone())
         .ok_or_else(|| BadInput(format!("{name}: the contract has no input normalisation")))?;
     let files = images(&args.inputs)?;
-    let stack: ImageStack = load_stack(&files, size, &norm).map_err(|e| BadInput(e.to_string()))?;
-    let (desc, dim) = embed_stack(&model, &stack).map_err(|e| BadInput(e.to_string()))?;
+    let stack: ImageStack = load_stack(&files, size, &norm)?;
+    let (desc, dim) = embed_stack(&model, &stack)?;
     let mut names = String::new();
     for f in &files {
         names.push_str(

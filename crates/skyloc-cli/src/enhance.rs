@@ -42,14 +42,6 @@ pub struct EnhanceArgs {
     pub cache: PathBuf,
 }
 
-fn bad(e: skyloc_enhance::Error) -> anyhow::Error {
-    if e.is_bad_input() {
-        anyhow::Error::new(BadInput(e.to_string()))
-    } else {
-        anyhow::Error::new(e)
-    }
-}
-
 /// Inference options from `--backend` and `--threads` (shared by the
 /// commands that run a model); an unknown backend is a [`BadInput`].
 pub(crate) fn infer_options(backend: &str, threads: usize) -> anyhow::Result<InferOptions> {
@@ -98,11 +90,9 @@ pub fn run(args: EnhanceArgs) -> anyhow::Result<()> {
     let enhancer = match &args.model {
         Some(p) => Enhancer::load(p, &opts, params),
         None => Enhancer::builtin(&opts, params),
-    }
-    .map_err(bad)?;
+    }?;
     if args.evaluate {
-        let tables =
-            skyloc_enhance::eval::evaluate_enhancer(&enhancer, &args.cache).map_err(bad)?;
+        let tables = skyloc_enhance::eval::evaluate_enhancer(&enhancer, &args.cache)?;
         for t in tables {
             println!("{}", t.markdown());
         }
@@ -114,10 +104,9 @@ pub fn run(args: EnhanceArgs) -> anyhow::Result<()> {
     let files = images_in(&input)?;
     std::fs::create_dir_all(&out).with_context(|| out.display().to_string())?;
     for f in &files {
-        let (frame, depth) = read_image(f).map_err(bad)?;
+        let (frame, depth) = read_image(f)?;
         let (res, rep) = enhancer
             .enhance(&frame)
-            .map_err(bad)
             .with_context(|| f.display().to_string())?;
         let mut name = PathBuf::from(f.file_name().unwrap_or_default());
         let ext = skyloc_core::fsutil::extension_lower(f);
@@ -125,7 +114,7 @@ pub fn run(args: EnhanceArgs) -> anyhow::Result<()> {
             name.set_extension("png");
         }
         let dst = out.join(name);
-        write_image(&dst, &res, depth).map_err(bad)?;
+        write_image(&dst, &res, depth)?;
         eprintln!(
             "{} -> {}: {} (mean luminance {:.3} -> {:.3}, {:.0} ms)",
             f.display(),

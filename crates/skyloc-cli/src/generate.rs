@@ -3,8 +3,10 @@
 
 use clap::Subcommand;
 use skyloc_core::crs::Crs;
-use skyloc_core::pointcloud::{self, PointCloud, WriteOptions};
-use skyloc_core::raster::{GeoTransform, Raster, geotiff};
+use skyloc_core::pointcloud::PointCloud;
+use skyloc_core::raster::{GeoTransform, Raster};
+use skyloc_io::pointcloud::{self, WriteOptions};
+use skyloc_io::raster::geotiff;
 use std::path::PathBuf;
 
 /// Ground sampling distance of the generated terrain cloud, metres.

@@ -12,9 +12,9 @@ use std::path::{Path, PathBuf};
 use anyhow::Context as _;
 use clap::Args;
 use serde_json::json;
-use skyloc_core::flight::{Flight, PoseRecord};
 use skyloc_core::pose::{Pose, Quat};
 use skyloc_enhance::{EnhanceParams, Enhancer};
+use skyloc_io::flight::{Flight, PoseRecord};
 use skyloc_metrics::pose::PoseFileKind;
 use skyloc_pose::data::{load_flight, read_rgb};
 use skyloc_pose::eval::{evaluate, markdown};
@@ -194,7 +194,7 @@ fn gather_frames(args: &LocalizeArgs) -> anyhow::Result<Input> {
     if let [one] = args.inputs.as_slice()
         && one.join("flight.json").exists()
     {
-        let (flight, samples) = load_flight(one).map_err(|e| BadInput(e.to_string()))?;
+        let (flight, samples) = load_flight(one)?;
         let mut frames = Vec::new();
         for (s, f) in samples.iter().zip(&flight.frames) {
             let image = match &args.variant {
@@ -212,11 +212,11 @@ fn gather_frames(args: &LocalizeArgs) -> anyhow::Result<Input> {
                     })?,
                 None => s.image.clone(),
             };
-            let k = flight.intrinsics(f).map_err(|e| BadInput(e.to_string()))?;
+            let k = flight.intrinsics(f)?;
             let dist = flight
                 .cameras
                 .get(&f.camera)
-                .map(skyloc_core::flight::FlightCamera::distortion)
+                .map(skyloc_io::flight::FlightCamera::distortion)
                 .unwrap_or_default();
             frames.push((
                 s.name.clone(),
@@ -249,7 +249,7 @@ fn gather_frames(args: &LocalizeArgs) -> anyhow::Result<Input> {
 /// `--dsm-from` (else the input flight's DSM). Empty when there is none.
 fn match_files(args: &LocalizeArgs) -> anyhow::Result<(Vec<PathBuf>, Vec<PathBuf>)> {
     let read = |f: &Path| -> anyhow::Result<(Vec<PathBuf>, Vec<PathBuf>)> {
-        let flight = Flight::read(f).map_err(|e| BadInput(e.to_string()))?;
+        let flight = Flight::read(f)?;
         let files = |v: &[String]| v.iter().map(|d| Flight::resolve(f, d)).collect();
         Ok((files(&flight.map.ortho), files(&flight.map.dsm)))
     };
@@ -306,8 +306,7 @@ fn match_map(args: &LocalizeArgs) -> anyhow::Result<Option<MatchMap>> {
             Ok(std::sync::Arc::new(d))
         })
         .transpose()?;
-    let m = MatchMap::build_with(&ortho, &dsm, &skyloc_match::MapParams::default(), detector)
-        .map_err(|e| BadInput(e.to_string()))?;
+    let m = MatchMap::build_with(&ortho, &dsm, &skyloc_match::MapParams::default(), detector)?;
     eprintln!(
         "matching map: {} ortho tile(s), {} keypoints ({:.1} s)",
         m.tiles.len(),
@@ -320,15 +319,13 @@ fn match_map(args: &LocalizeArgs) -> anyhow::Result<Option<MatchMap>> {
 fn map_cloud(args: &LocalizeArgs) -> anyhow::Result<Option<Vec<[f64; 3]>>> {
     let mut files = args.dsm.clone();
     if let Some(f) = &args.dsm_from {
-        let flight = Flight::read(f).map_err(|e| BadInput(e.to_string()))?;
+        let flight = Flight::read(f)?;
         files.extend(flight.map.dsm.iter().map(|d| Flight::resolve(f, d)));
     }
     if files.is_empty() {
         return Ok(None);
     }
-    Ok(Some(
-        dsm_cloud(&files, args.dsm_step).map_err(|e| BadInput(e.to_string()))?,
-    ))
+    Ok(Some(dsm_cloud(&files, args.dsm_step)?))
 }
 
 /// Runs `skyloc localize`.
@@ -353,7 +350,7 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
     }
     let opts = crate::enhance::infer_options(&args.backend, args.threads)?;
     let regressor = match &args.model {
-        Some(p) => PoseRegressor::load(p, &opts).map_err(|e| BadInput(e.to_string()))?,
+        Some(p) => PoseRegressor::load(p, &opts)?,
         None => skyloc_pose::builtin::regressor(&opts)?,
     };
     let retrieval = crate::embed::retrieval_model(args.features_run.as_deref(), &opts)?;
@@ -367,8 +364,7 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
             .as_ref()
             .map_or(String::new(), |c| format!(", {} cloud points", c.len()))
     );
-    let map = MapIndex::build(&args.map, features, size, cloud.as_deref())
-        .map_err(|e| BadInput(e.to_string()))?;
+    let map = MapIndex::build(&args.map, features, size, cloud.as_deref())?;
     let views = load_views(&args, &retrieval.bytes, size, &map)?;
     let matcher = match_map(&args)?;
     if let Some(r) = args.prior_radius
@@ -555,11 +551,9 @@ fn localize_frame(
     )>,
     prior: Option<Pose>,
 ) -> anyhow::Result<Done> {
-    let img = read_rgb(image).map_err(|e| BadInput(e.to_string()))?;
+    let img = read_rgb(image)?;
     let depth = match depth {
-        Some(d) if !args.no_icp => {
-            Some(skyloc_core::raster::read_f32(d).map_err(|e| BadInput(e.to_string()))?)
-        }
+        Some(d) if !args.no_icp => Some(skyloc_io::raster::read_f32(d)?),
         _ => None,
     };
     let r = loc.localize(&FrameInput {
@@ -773,10 +767,7 @@ fn load_views(
         return Ok(None);
     }
     let (v, origin) = match (&args.views, &args.model) {
-        (Some(d), _) => (
-            ViewIndex::read(d).map_err(|e| BadInput(e.to_string()))?,
-            d.display().to_string(),
-        ),
+        (Some(d), _) => (ViewIndex::read(d)?, d.display().to_string()),
         (None, Some(m)) => {
             let dir = m.parent().unwrap_or(std::path::Path::new("."));
             if !dir.join(skyloc_pose::views::VIEWS_JSON).exists() {
@@ -786,10 +777,7 @@ fn load_views(
                 );
                 return Ok(None);
             }
-            (
-                ViewIndex::read(dir).map_err(|e| BadInput(e.to_string()))?,
-                dir.display().to_string(),
-            )
+            (ViewIndex::read(dir)?, dir.display().to_string())
         }
         (None, None) if args.features_run.is_some() => {
             // The shipped views hold the shipped EffiVGG's descriptors.
@@ -803,8 +791,7 @@ fn load_views(
             skyloc_pose::builtin::VIEWS_NAME.to_owned(),
         ),
     };
-    v.check_model(model_bytes, size, &origin)
-        .map_err(|e| BadInput(e.to_string()))?;
+    v.check_model(model_bytes, size, &origin)?;
     let margin = LocalizeParams::default().map_margin_m;
     let on_map = v
         .poses

@@ -13,7 +13,7 @@ use clap::Args;
 use serde::Serialize;
 use skyloc_core::camera::{BrownDistortion, Intrinsics};
 use skyloc_core::fsutil;
-use skyloc_core::raster::{read_f32, read_u8};
+use skyloc_io::raster::{read_f32, read_u8};
 use skyloc_match::learned::{LearnedDetector, LearnedParams};
 use skyloc_match::{
     Detector, Elevation, LocateParams, LocateResult, MapImage, MapParams, Prior, locate_with,
@@ -120,10 +120,10 @@ fn parse_xy(s: &str) -> Result<[f64; 2], String> {
 }
 
 /// `CAMERA.json`: the flight format's camera record
-/// ([`skyloc_core::flight::FlightCamera`]).
+/// ([`skyloc_io::flight::FlightCamera`]).
 fn read_camera(path: &Path) -> anyhow::Result<(Intrinsics, BrownDistortion)> {
     let text = fsutil::read_text(path)?;
-    let cam: skyloc_core::flight::FlightCamera = serde_json::from_str(&text)
+    let cam: skyloc_io::flight::FlightCamera = serde_json::from_str(&text)
         .map_err(|e| BadInput(format!("{}: not a camera file ({e})", path.display())))?;
     let k = cam
         .intrinsics()

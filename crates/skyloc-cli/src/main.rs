@@ -21,7 +21,8 @@ mod sim;
 mod train;
 
 use clap::{Parser, Subcommand, ValueEnum};
-use skyloc_core::pointcloud::{self, PcdEncoding, PlyEncoding, Precision, WriteOptions};
+use skyloc_core::{Classify, ErrorKind};
+use skyloc_io::pointcloud::{self, PcdEncoding, PlyEncoding, Precision, WriteOptions};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -131,6 +132,11 @@ impl std::fmt::Display for BadInput {
 
 impl std::error::Error for BadInput {}
 
+/// A [`BadInput`] found by the CLI itself, as an [`anyhow::Error`].
+pub(crate) fn bad(msg: impl Into<String>) -> anyhow::Error {
+    anyhow::Error::new(BadInput(msg.into()))
+}
+
 /// PLY encodings on the command line.
 #[derive(Debug, Clone, Copy, ValueEnum)]
 enum PlyArg {
@@ -164,20 +170,52 @@ fn error_line(err: &anyhow::Error) -> String {
     line
 }
 
+/// The kind of a failure: that of the outermost cause in the chain that says
+/// what it is (a library error delegates to the error it wraps), or
+/// [`ErrorKind::Internal`] when none does.
+///
+/// anyhow erases the library error types, so [`classify`] looks each cause
+/// up once among the workspace's error types; what a type counts as bad
+/// input is decided by that type's own [`Classify`] implementation, not
+/// here.
+fn error_kind(err: &anyhow::Error) -> ErrorKind {
+    err.chain()
+        .find_map(classify)
+        .unwrap_or(ErrorKind::Internal)
+}
+
+/// The kind of one cause, when its type is one of skyloc's (or an OS error).
+fn classify(cause: &(dyn std::error::Error + 'static)) -> Option<ErrorKind> {
+    fn kind_of<E: Classify + std::error::Error + 'static>(
+        cause: &(dyn std::error::Error + 'static),
+    ) -> Option<ErrorKind> {
+        cause.downcast_ref::<E>().map(Classify::kind)
+    }
+    if cause.is::<BadInput>() {
+        return Some(ErrorKind::BadInput);
+    }
+    if let Some(e) = cause.downcast_ref::<std::io::Error>() {
+        return Some(skyloc_core::io_kind(e));
+    }
+    kind_of::<skyloc_core::Error>(cause)
+        .or_else(|| kind_of::<skyloc_nn::Error>(cause))
+        .or_else(|| kind_of::<skyloc_icp::Error>(cause))
+        .or_else(|| kind_of::<skyloc_metrics::Error>(cause))
+        .or_else(|| kind_of::<skyloc_sim::Error>(cause))
+        .or_else(|| kind_of::<skyloc_dataset::Error>(cause))
+        .or_else(|| kind_of::<skyloc_match::Error>(cause))
+        .or_else(|| kind_of::<skyloc_enhance::Error>(cause))
+        .or_else(|| kind_of::<skyloc_features::Error>(cause))
+        .or_else(|| kind_of::<skyloc_pose::Error>(cause))
+        .or_else(|| kind_of::<skyloc_report::Error>(cause))
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
-            let bad_input = err.chain().any(|cause| {
-                cause.downcast_ref::<skyloc_core::Error>().is_some()
-                    || cause.downcast_ref::<skyloc_icp::Error>().is_some()
-                    || cause.downcast_ref::<skyloc_sim::Error>().is_some()
-                    || cause.downcast_ref::<skyloc_dataset::Error>().is_some()
-                    || cause.downcast_ref::<skyloc_metrics::Error>().is_some()
-                    || cause.downcast_ref::<skyloc_match::Error>().is_some()
-                    || cause.downcast_ref::<BadInput>().is_some()
-            });
+            let bad_input = error_kind(&err) == ErrorKind::BadInput;
             let line = error_line(&err);
             eprintln!("skyloc: error: {}", line.replace('\n', " "));
             ExitCode::from(if bad_input {
@@ -192,7 +230,7 @@ fn main() -> ExitCode {
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Info { file, json } => {
-            let info = skyloc_core::info::inspect(&file)?;
+            let info = skyloc_io::info::inspect(&file)?;
             if json {
                 println!("{}", serde_json::to_string(&info)?);
             } else {
@@ -264,4 +302,38 @@ fn bench_read(file: &std::path::Path, repeat: usize) -> anyhow::Result<()> {
         })
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use anyhow::Context;
+
+    fn io(kind: std::io::ErrorKind) -> skyloc_core::Error {
+        skyloc_core::Error::io("out/cloud.ply", std::io::Error::from(kind))
+    }
+
+    #[test]
+    fn exit_code_follows_each_error_types_own_kind() {
+        // A full disk is not bad input, though it is a skyloc-core error.
+        let full = anyhow::Error::new(io(std::io::ErrorKind::StorageFull)).context("convert");
+        assert_eq!(error_kind(&full), ErrorKind::Environment);
+        let missing = anyhow::Error::new(io(std::io::ErrorKind::NotFound)).context("convert");
+        assert_eq!(error_kind(&missing), ErrorKind::BadInput);
+        // A wrapper delegates to what it wraps, through any context.
+        let parse = skyloc_core::Error::parse("a.pcd", skyloc_core::Location::Line(2), "no FIELDS");
+        let pose = skyloc_pose::Error::from(parse);
+        let err = anyhow::Error::new(pose).context("localize");
+        assert_eq!(error_kind(&err), ErrorKind::BadInput);
+        assert_eq!(error_line(&err), "localize: a.pcd: line 2: no FIELDS");
+        let train = anyhow::Error::new(skyloc_nn::Error::Train("loss is NaN".into()));
+        assert_eq!(error_kind(&train), ErrorKind::Internal);
+        // The CLI's own findings, and OS errors met by the CLI directly.
+        assert_eq!(error_kind(&bad("give -o OUT")), ErrorKind::BadInput);
+        let os = Err::<(), _>(std::io::Error::from(std::io::ErrorKind::ReadOnlyFilesystem))
+            .context("writing report.json")
+            .unwrap_err();
+        assert_eq!(error_kind(&os), ErrorKind::Environment);
+        assert_eq!(error_kind(&anyhow::anyhow!("untyped")), ErrorKind::Internal);
+    }
 }

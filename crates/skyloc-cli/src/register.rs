@@ -11,11 +11,12 @@ use anyhow::Context as _;
 use clap::{Args, ValueEnum};
 use serde::{Deserialize, Serialize};
 use skyloc_core::fsutil;
-use skyloc_core::pointcloud::{self, PointCloud, WriteOptions};
+use skyloc_core::pointcloud::PointCloud;
 use skyloc_core::pose::Sim3;
 use skyloc_icp::global::{GlobalParams, GlobalResult, register_global};
 use skyloc_icp::merge::{merge_clouds, transform_cloud};
 use skyloc_icp::{IcpParams, IcpResult, Method, Target, register};
+use skyloc_io::pointcloud::{self, WriteOptions};
 use std::path::{Path, PathBuf};
 
 /// Global-step voxel size as a fraction of the target's bounding-box

@@ -19,6 +19,7 @@
 //! (metres); the trajectory plots use the dataset's loc frame (metres from
 //! the map's top-left corner, y south), as the tiles do.
 
+use crate::bad;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -26,11 +27,11 @@ use anyhow::Context as _;
 use clap::Args;
 use serde::Deserialize;
 use serde_json::{Value, json};
-use skyloc_core::flight::PoseRecord;
 use skyloc_core::fsutil::write_bytes_atomic;
 use skyloc_core::pose::Pose;
 use skyloc_dataset::tiles::TileIndex;
 use skyloc_features::data::{CROSS_TEST_JSON, RetrievalData, SAME_TEST_JSON, Split, load_stack};
+use skyloc_io::flight::PoseRecord;
 
 use skyloc_features::retrieve::top_k;
 use skyloc_features::train::{RetrievalRow, embed_stack, score_report, thumbnail_descriptors};
@@ -44,10 +45,8 @@ use skyloc_report::doc::{Block, Document, Figure, Table};
 use skyloc_report::figures::{self, Mark, PlacedTile};
 use skyloc_report::track::{Background, Track, TrackPlot};
 
-use crate::BadInput;
-
 /// The same-area training pairs of a dataset.
-const SAME_TRAIN_JSON: &str = "same-area-drone2sate-train.json";
+use skyloc_dataset::layout::SAME_TRAIN_JSON;
 /// Figures folder inside the output folder.
 const FIGURES: &str = "figures";
 /// Queries shown with their top tiles, by default.
@@ -151,10 +150,6 @@ impl Out {
     }
 }
 
-fn bad(e: impl std::fmt::Display) -> anyhow::Error {
-    BadInput(e.to_string()).into()
-}
-
 fn pct(v: f64) -> String {
     if v.is_finite() {
         format!("{v:.2}%")
@@ -188,9 +183,9 @@ pub fn run(args: ReportArgs) -> anyhow::Result<()> {
     }
     std::fs::create_dir_all(args.out.join(FIGURES))
         .with_context(|| format!("creating {}", args.out.display()))?;
-    let (flight, samples) = load_flight(&args.flight).map_err(bad)?;
+    let (flight, samples) = load_flight(&args.flight)?;
     let tiles_path = args.map.join(skyloc_features::data::TILES_JSON);
-    let tiles = TileIndex::read_json(&tiles_path).map_err(bad)?;
+    let tiles = TileIndex::read_json(&tiles_path)?;
     let mut out = Out {
         doc: Document::new(&args.title),
         json: serde_json::Map::new(),
@@ -274,7 +269,7 @@ fn retrieval_section(
         .first()
         .and_then(|i| i.normalisation.clone())
         .ok_or_else(|| bad("the shipped EffiVGG contract has no input normalisation"))?;
-    let data = RetrievalData::load_gallery(&args.map, size, &norm).map_err(bad)?;
+    let data = RetrievalData::load_gallery(&args.map, size, &norm)?;
     eprintln!("retrieval: embedding {} tiles", data.tiles.len());
     let (gallery, dim) = embed_stack(&model, &data.tile_images)?;
     let (pix_gallery, pix_dim) = thumbnail_descriptors(&data.tile_images);
@@ -292,7 +287,7 @@ fn retrieval_section(
         if !json_path.exists() {
             continue;
         }
-        let split = data.read_split(&json_path, &norm).map_err(bad)?;
+        let split = data.read_split(&json_path, &norm)?;
         if split.queries.is_empty() {
             continue;
         }
@@ -334,7 +329,7 @@ fn retrieval_section(
         });
         // The same queries at night, raw and through the shipped enhancer.
         for (method, paths) in night_queries(args, samples, &split)? {
-            let images = load_stack(&paths, size, &norm).map_err(bad)?;
+            let images = load_stack(&paths, size, &norm)?;
             let night = Split {
                 pairs_json: split.pairs_json.clone(),
                 queries: split.queries.clone(),
@@ -591,7 +586,7 @@ fn strips(
     if shown == 0 {
         return Ok(());
     }
-    let records = skyloc_dataset::gta::read_pairs(json_path).map_err(bad)?;
+    let records = skyloc_dataset::gta::read_pairs(json_path)?;
     // Evenly spaced queries, in file order.
     let picks: Vec<usize> = (0..shown).map(|i| i * n / shown).collect();
     let qt = Tensor::new(
@@ -683,7 +678,7 @@ struct IcpDetail {
 /// The inputs the ICP pictures read.
 struct Ctx<'a> {
     args: &'a ReportArgs,
-    flight: &'a skyloc_core::flight::Flight,
+    flight: &'a skyloc_io::flight::Flight,
     samples: &'a [PoseSample],
     tiles: &'a TileIndex,
 }
@@ -763,7 +758,7 @@ fn position_errors(gt: &[Pose], est: &[Option<Pose>]) -> Vec<f64> {
 
 fn localisation_section(
     args: &ReportArgs,
-    flight: &skyloc_core::flight::Flight,
+    flight: &skyloc_io::flight::Flight,
     samples: &[PoseSample],
     tiles: &TileIndex,
     out: &mut Out,
@@ -1125,8 +1120,8 @@ fn icp_picture(
     if gain(i) <= 0.0 || after[i] > ICP_PICTURE_MAX_ERROR_M {
         return Ok(None);
     }
-    let depth = skyloc_core::raster::read_f32(depth_path).map_err(bad)?;
-    let k = flight.intrinsics(&flight.frames[i]).map_err(bad)?;
+    let depth = skyloc_io::raster::read_f32(depth_path)?;
+    let k = flight.intrinsics(&flight.frames[i])?;
     let img = figures::read_rgb(&samples[i].image)?;
     let (inv_b, inv_a) = (coarse.inverse(), fine.inverse());
     let sx = f64::from(k.width) / depth.width as f64;

@@ -8,8 +8,8 @@
 
 use std::path::{Path, PathBuf};
 
-use skyloc_core::flight::Flight;
 use skyloc_core::pose::Pose;
+use skyloc_io::flight::Flight;
 use skyloc_pose::data::PoseSample;
 use skyloc_report::rerun::{CameraView, Recording};
 
@@ -50,21 +50,20 @@ fn dsm_points(flight_dir: &Path, flight: &Flight) -> anyhow::Result<ColouredPoin
         .collect();
     let mut cells = 0usize;
     for f in &files {
-        let info = skyloc_core::raster::read_info(f)
+        let info = skyloc_io::raster::read_info(f)
             .map_err(|e| crate::BadInput(format!("{}: {e}", f.display())))?;
         cells += info.width * info.height;
     }
     // A stride in each direction: cells / stride^2 <= MAX_CLOUD_POINTS.
     let stride = ((cells as f64 / MAX_CLOUD_POINTS as f64).sqrt().ceil() as usize).max(1);
-    let pos = skyloc_pose::localize::dsm_cloud(&files, stride)
-        .map_err(|e| crate::BadInput(e.to_string()))?;
+    let pos = skyloc_pose::localize::dsm_cloud(&files, stride)?;
     let orthos = flight
         .map
         .ortho
         .iter()
         .map(|o| {
             let f = Flight::resolve(flight_dir, o);
-            skyloc_core::raster::read_u8(&f)
+            skyloc_io::raster::read_u8(&f)
                 .map_err(|e| crate::BadInput(format!("{}: {e}", f.display())))
         })
         .collect::<Result<Vec<_>, _>>()?;
@@ -119,7 +118,7 @@ pub fn write(
     let rec = Recording::create(path, "skyloc", origin)?;
     if let Some(cloud) = &flight.map.cloud {
         let file = Flight::resolve(flight_dir, cloud);
-        let pc = skyloc_core::pointcloud::read(&file)
+        let pc = skyloc_io::pointcloud::read(&file)
             .map_err(|e| crate::BadInput(format!("{}: {e}", file.display())))?;
         let stride = pc.positions.len().div_ceil(MAX_CLOUD_POINTS).max(1);
         let pos: Vec<[f64; 3]> = pc.positions.iter().step_by(stride).copied().collect();

@@ -29,9 +29,9 @@ pub struct RetrieveArgs {
 }
 
 fn load(npy: &Path) -> anyhow::Result<(Tensor, Vec<String>)> {
-    let m = read_npy(npy).map_err(|e| BadInput(e.to_string()))?;
+    let m = read_npy(npy)?;
     let names_path = npy.with_extension("txt");
-    let names = read_names(&names_path).map_err(|e| BadInput(e.to_string()))?;
+    let names = read_names(&names_path)?;
     if names.len() != m.rows {
         return Err(BadInput(format!(
             "{}: {} descriptors but {} names in {}",
@@ -42,7 +42,7 @@ fn load(npy: &Path) -> anyhow::Result<(Tensor, Vec<String>)> {
         ))
         .into());
     }
-    let t = Tensor::new(vec![m.rows, m.cols], m.data).map_err(|e| BadInput(e.to_string()))?;
+    let t = Tensor::new(vec![m.rows, m.cols], m.data)?;
     Ok((t, names))
 }
 

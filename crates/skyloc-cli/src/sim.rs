@@ -314,13 +314,13 @@ fn flight(args: FlightArgs) -> anyhow::Result<()> {
 
 fn priors(args: &PriorsArgs) -> anyhow::Result<()> {
     use skyloc_sim::trajectory::{DriftParams, PriorNoise, TrajectoryFrame};
-    let flight = skyloc_core::flight::Flight::read(&args.flight)?;
+    let flight = skyloc_io::flight::Flight::read(&args.flight)?;
     let mut frames = Vec::with_capacity(flight.frames.len());
     for f in &flight.frames {
         let pose = f.pose.pose().map_err(|e| {
             crate::BadInput(format!(
                 "{}: frame {}: {e}",
-                args.flight.join(skyloc_core::flight::FLIGHT_FILE).display(),
+                args.flight.join(skyloc_io::flight::FLIGHT_FILE).display(),
                 f.name
             ))
         })?;

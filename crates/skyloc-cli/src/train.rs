@@ -320,8 +320,7 @@ fn views(a: &TrainViewsArgs) -> anyhow::Result<()> {
         &features.bytes,
         features.size,
         &mut progress,
-    )
-    .map_err(|e| crate::BadInput(e.to_string()))?;
+    )?;
     v.write(&a.out)?;
     println!(
         "wrote {} and {} ({} views, {}-D f16 descriptors)",

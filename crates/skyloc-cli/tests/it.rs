@@ -1244,10 +1244,10 @@ fn locate_bad_input_exits_2_naming_the_file_and_writes_nothing() {
         .save(&plain_map)
         .unwrap();
     // A DSM in another CRS than the map (UTM 16N against 15N).
-    let mut other = skyloc_core::raster::read_f32(&dsm).unwrap();
+    let mut other = skyloc_io::raster::read_f32(&dsm).unwrap();
     other.crs = Some(skyloc_core::crs::Crs::from_epsg(32616));
     let other_dsm = dir.path().join("dsm_16n.tif");
-    skyloc_core::raster::geotiff::write_f32(&other_dsm, &other, &Default::default()).unwrap();
+    skyloc_io::raster::geotiff::write_f32(&other_dsm, &other, &Default::default()).unwrap();
     // Intrinsics for another image size; a camera file that is not JSON.
     let wrong_cam = dir.path().join("wrong_camera.json");
     std::fs::write(&wrong_cam, BRIGHTON_CAMERA.replace("1000", "800")).unwrap();
@@ -1353,7 +1353,7 @@ fn locate_with_a_keypoint_network_from_an_onnx_file() {
     let mut ortho = skyloc_match::testing::texture(480, 480, 5);
     ortho.geo = Some(GeoTransform::north_up(1000.0, 2000.0, 1.0, 1.0));
     let map = dir.path().join("map.tif");
-    skyloc_core::raster::geotiff::write_u8(&map, &ortho, &Default::default()).unwrap();
+    skyloc_io::raster::geotiff::write_u8(&map, &ortho, &Default::default()).unwrap();
     let k = Intrinsics::new(320, 240, 200.0, 200.0, 160.0, 120.0).unwrap();
     let angles = EulerConvention::YawPitchRoll {
         yaw: 0.0,

@@ -66,6 +66,68 @@ impl fmt::Display for ParseError {
 
 impl std::error::Error for ParseError {}
 
+/// Who can fix a failure: the user (bad input), the machine's operator (the
+/// environment), or the developers. Every skyloc error type says which of
+/// these it is through [`Classify`]; the CLI exits 2 for
+/// [`ErrorKind::BadInput`] and 1 for the others.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ErrorKind {
+    /// An input is wrong: a file's contents, a missing or special input
+    /// path, an argument out of its domain, an unsupported feature of a
+    /// file. Running again with the same inputs fails the same way.
+    BadInput,
+    /// The environment failed: the disk is full or read-only, memory ran
+    /// out, a call was interrupted or timed out. The inputs may be fine.
+    Environment,
+    /// Anything else: a numerical failure, a training run that diverged, a
+    /// defect.
+    Internal,
+}
+
+/// What kind of failure an error is (implemented by every skyloc error
+/// type; wrappers of another crate's error delegate to it).
+pub trait Classify {
+    /// The kind of this failure.
+    fn kind(&self) -> ErrorKind;
+
+    /// Whether the failure is the input's fault (exit code 2 in the CLI).
+    fn is_bad_input(&self) -> bool {
+        self.kind() == ErrorKind::BadInput
+    }
+}
+
+/// The kind of an operating-system error: a missing, unreadable or
+/// malformed input (or output path) is bad input; a full or read-only disk,
+/// exhausted memory, an interrupted or timed-out call is the environment.
+pub fn io_kind(e: &std::io::Error) -> ErrorKind {
+    use std::io::ErrorKind as K;
+    match e.kind() {
+        K::StorageFull
+        | K::QuotaExceeded
+        | K::ReadOnlyFilesystem
+        | K::OutOfMemory
+        | K::Interrupted
+        | K::TimedOut
+        | K::WouldBlock
+        | K::WriteZero
+        | K::BrokenPipe
+        | K::ResourceBusy
+        | K::ExecutableFileBusy
+        | K::Deadlock
+        | K::StaleNetworkFileHandle
+        | K::ConnectionRefused
+        | K::ConnectionReset
+        | K::ConnectionAborted
+        | K::NotConnected
+        | K::HostUnreachable
+        | K::NetworkUnreachable
+        | K::NetworkDown => ErrorKind::Environment,
+        // Missing, unreadable, special or malformed inputs (and kinds the
+        // standard library has not named yet, such as a symbolic-link loop).
+        _ => ErrorKind::BadInput,
+    }
+}
+
 /// Every failure skyloc-core reports.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
@@ -133,9 +195,47 @@ impl Error {
     }
 }
 
+impl Classify for Error {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            Self::Io { source, .. } => io_kind(source),
+            Self::Parse { .. } | Self::Unsupported { .. } | Self::InvalidArgument(_) => {
+                ErrorKind::BadInput
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Linux's "too many levels of symbolic links".
+    const ELOOP: i32 = 40;
+
+    #[test]
+    fn a_full_disk_is_the_environment_and_a_missing_file_bad_input() {
+        let io = |k| Error::io("out.ply", std::io::Error::from(k));
+        assert_eq!(
+            io(std::io::ErrorKind::StorageFull).kind(),
+            ErrorKind::Environment
+        );
+        assert_eq!(
+            io(std::io::ErrorKind::ReadOnlyFilesystem).kind(),
+            ErrorKind::Environment
+        );
+        assert_eq!(
+            io(std::io::ErrorKind::OutOfMemory).kind(),
+            ErrorKind::Environment
+        );
+        assert!(io(std::io::ErrorKind::NotFound).is_bad_input());
+        assert!(io(std::io::ErrorKind::UnexpectedEof).is_bad_input());
+        let looped = std::io::Error::from_raw_os_error(ELOOP);
+        assert!(Error::io("a.pcd", looped).is_bad_input());
+        assert!(Error::parse("x.pcd", Location::Line(3), "no FIELDS").is_bad_input());
+        assert!(Error::unsupported("x.las", "point format 11").is_bad_input());
+        assert!(Error::invalid("k must be positive").is_bad_input());
+    }
 
     #[test]
     fn messages_name_file_and_location() {

@@ -3,9 +3,13 @@
 //! The foundation every skyloc stage builds on: the conventions (frames,
 //! units, pose and quaternion layout; see `docs/CONVENTIONS.md`), rigid and
 //! similarity transforms, pinhole cameras and their ground footprints,
-//! geodesy (WGS-84, ECEF, ENU, UTM, Web Mercator, geodesic distances), and
-//! the file formats the field uses for point clouds (PLY, PCD, LAS/LAZ, XYZ,
-//! NPY) and rasters (GeoTIFF, images with world files).
+//! geodesy (WGS-84, ECEF, ENU, UTM, Web Mercator, geodesic distances), CRS
+//! labels, polygons, the in-memory [`PointCloud`](pointcloud::PointCloud) and
+//! [`Raster`](raster::Raster) types, one seeded RNG, and the file-system
+//! rules every reader and writer follows (regular files only, atomic
+//! writes). It compiles no image, TIFF or LAZ code: the file formats are in
+//! `skyloc-io`, so a crate that needs only geometry (skyloc-icp,
+//! skyloc-metrics) does not build them.
 //!
 //! ## Frames
 //!
@@ -25,11 +29,9 @@ pub mod camera;
 pub mod crs;
 pub mod elevation;
 pub mod error;
-pub mod flight;
 pub mod fsutil;
 pub mod geodesy;
 pub mod guard;
-pub mod info;
 pub mod pointcloud;
 pub mod polygon;
 pub mod pose;
@@ -37,4 +39,4 @@ pub mod raster;
 pub mod rng;
 pub mod testing;
 
-pub use error::{Error, Location, ParseError, Result};
+pub use error::{Classify, Error, ErrorKind, Location, ParseError, Result, io_kind};

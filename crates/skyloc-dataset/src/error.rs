@@ -1,5 +1,6 @@
 //! The one error type of skyloc-dataset.
 
+use skyloc_core::{Classify, ErrorKind};
 use std::path::PathBuf;
 
 /// Every failure skyloc-dataset reports.
@@ -58,4 +59,13 @@ pub struct Warning {
     pub stage: String,
     /// What happened.
     pub message: String,
+}
+
+impl Classify for Error {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            Self::Core(e) => e.kind(),
+            Self::InvalidParams(_) | Self::Input { .. } | Self::Image { .. } => ErrorKind::BadInput,
+        }
+    }
 }

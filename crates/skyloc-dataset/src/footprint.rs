@@ -10,14 +10,34 @@
 //! * [`exact_footprint`]: the four image-corner rays intersected with a
 //!   ground plane or an elevation model (our default).
 
-use crate::gta::DroneMetadata;
 use crate::{Error, Result};
+use serde::{Deserialize, Serialize};
 use skyloc_core::camera::{
     FootprintParams, Intrinsics, footprint_on_elevation, footprint_on_plane,
 };
 use skyloc_core::elevation::ElevationModel;
 use skyloc_core::polygon::Polygon;
 use skyloc_core::pose::Pose;
+
+/// `drone_metadata` of a pair record (degrees; `height` is the published
+/// one, 10 below the footprint height).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DroneMetadata {
+    /// Height above ground as published.
+    pub height: f64,
+    /// Drone roll.
+    pub drone_roll: f64,
+    /// Drone pitch.
+    pub drone_pitch: f64,
+    /// Drone yaw.
+    pub drone_yaw: f64,
+    /// Camera roll (the formula's `rot_x`).
+    pub cam_roll: f64,
+    /// Camera pitch (the formula's `rot_y`).
+    pub cam_pitch: f64,
+    /// Camera yaw (the formula's `rot_z`).
+    pub cam_yaw: f64,
+}
 
 /// Horizontal FoV of the GTA-UAV published footprints, degrees.
 pub const GTA_PUBLISHED_HFOV_DEG: f64 = 74.0;

@@ -27,7 +27,7 @@ pub const GAME_TO_SATE_BY: f64 = 15287.16;
 /// Side of the GTA-UAV satellite mosaic, pixels.
 pub const GTA_SATE_LENGTH_PX: usize = 24576;
 /// The published zoom levels.
-pub const GTA_ZOOMS: [u32; 4] = [4, 5, 6, 7];
+pub use crate::tiles::GTA_ZOOMS;
 
 /// Satellite pixel of a game position.
 pub fn sate_px_from_game(g: [f64; 2]) -> [f64; 2] {
@@ -55,25 +55,7 @@ pub fn sate_px_from_loc(l: [f64; 2]) -> [f64; 2] {
     [l[0] / GTA_LOC_PER_PX, l[1] / GTA_LOC_PER_PX]
 }
 
-/// `drone_metadata` of a pair record (degrees; `height` is the published
-/// one, 10 below the footprint height).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct DroneMetadata {
-    /// Height above ground as published.
-    pub height: f64,
-    /// Drone roll.
-    pub drone_roll: f64,
-    /// Drone pitch.
-    pub drone_pitch: f64,
-    /// Drone yaw.
-    pub drone_yaw: f64,
-    /// Camera roll (the formula's `rot_x`).
-    pub cam_roll: f64,
-    /// Camera pitch (the formula's `rot_y`).
-    pub cam_pitch: f64,
-    /// Camera yaw (the formula's `rot_z`).
-    pub cam_yaw: f64,
-}
+pub use crate::footprint::DroneMetadata;
 
 fn is_none<T>(v: &Option<T>) -> bool {
     v.is_none()

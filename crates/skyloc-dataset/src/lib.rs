@@ -30,6 +30,7 @@ pub mod error;
 pub mod footprint;
 pub mod gta;
 pub mod inputs;
+pub mod layout;
 pub mod pairing;
 pub mod splits;
 pub mod tiles;

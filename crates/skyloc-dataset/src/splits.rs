@@ -96,9 +96,18 @@ impl SplitRule {
         matches!(self, Self::SameArea { .. })
     }
 
+    /// The area rule of its pair files.
+    pub fn area(&self) -> crate::layout::Area {
+        if self.is_same_area() {
+            crate::layout::Area::Same
+        } else {
+            crate::layout::Area::Cross
+        }
+    }
+
     /// The file-name prefix: `"same"` or `"cross"`.
     pub fn prefix(&self) -> &'static str {
-        if self.is_same_area() { "same" } else { "cross" }
+        self.area().prefix()
     }
 }
 
@@ -217,8 +226,9 @@ pub fn write_split(
     split: &SplitResult,
 ) -> Result<[PathBuf; 2]> {
     let prefix = rule.prefix();
-    let train_path = dir.join(format!("{prefix}-area-drone2sate-train.json"));
-    let test_path = dir.join(format!("{prefix}-area-drone2sate-test.json"));
+    let area = rule.area();
+    let train_path = dir.join(crate::layout::pairs_json(area, crate::layout::Half::Train));
+    let test_path = dir.join(crate::layout::pairs_json(area, crate::layout::Half::Test));
     for (name, list, path) in [
         ("train", &split.train, &train_path),
         ("test", &split.test, &test_path),

@@ -38,6 +38,12 @@ use std::collections::HashMap;
 use std::path::Path;
 use std::sync::OnceLock;
 
+mod grid;
+pub(crate) use grid::SpatialGrid;
+
+/// The zoom levels GTA-UAV publishes.
+pub const GTA_ZOOMS: [u32; 4] = [4, 5, 6, 7];
+
 /// Tile side in pixels of every scheme of the reference.
 pub const TILE_PX: u32 = 256;
 /// GTA-UAV "metres" per satellite pixel (`loc = 0.45 * sate_px`).
@@ -240,7 +246,7 @@ pub(crate) struct IndexCache {
     /// `(zoom, x, y)` to tile position.
     pub(crate) by_key: HashMap<(u32, u32, u32), usize>,
     /// Uniform-grid spatial index over tile bounds.
-    pub(crate) grid: crate::pairing::SpatialGrid,
+    pub(crate) grid: SpatialGrid,
 }
 
 impl PartialEq for TileIndex {
@@ -426,7 +432,7 @@ impl TileIndex {
                 .enumerate()
                 .map(|(i, t)| ((t.zoom, t.x, t.y), i))
                 .collect(),
-            grid: crate::pairing::SpatialGrid::build(&self.tiles),
+            grid: SpatialGrid::build(&self.tiles),
         })
     }
 
@@ -1597,13 +1603,13 @@ mod tests {
         let Some(whole) = shared_data("rasterio/RGB.byte.tif") else {
             return;
         };
-        let whole = skyloc_core::raster::read_u8(whole).unwrap();
+        let whole = skyloc_io::raster::read_u8(whole).unwrap();
         let mut parts = Vec::new();
         for i in 1..=4 {
             let Some(p) = shared_data(&format!("rasterio/rgb{i}.tif")) else {
                 return;
             };
-            parts.push(skyloc_core::raster::read_u8(p).unwrap());
+            parts.push(skyloc_io::raster::read_u8(p).unwrap());
         }
         let m = MapSource::from_rasters(parts).unwrap();
         let w = MapSource::from_raster(whole).unwrap();

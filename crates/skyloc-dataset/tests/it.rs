@@ -3,9 +3,9 @@
 //! survey.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use skyloc_core::flight::Flight;
 use skyloc_dataset::build::{self, BuildInput, BuildParams, Progress, Shard};
 use skyloc_dataset::gta;
+use skyloc_io::flight::Flight;
 use skyloc_sim::output::{FlightParams, MapExportParams, write_flight};
 use skyloc_sim::procedural::{ProceduralParams, ProceduralScene};
 use std::collections::BTreeMap;
@@ -126,7 +126,7 @@ fn simulated_flight_builds_a_gta_dataset_deterministically() {
             assert!(*w > 0.14);
         }
         let lidar = r.drone_lidar_name.as_ref().unwrap();
-        let cloud = skyloc_core::pointcloud::read(
+        let cloud = skyloc_io::pointcloud::read(
             &out1.join(r.drone_lidar_dir.as_ref().unwrap()).join(lidar),
         )
         .unwrap();
@@ -213,7 +213,7 @@ fn bad_inputs_are_reported() {
     // A map in another CRS than the flight: an error.
     let mut other = Flight::read(&folder).unwrap();
     other.crs = Some(skyloc_core::crs::Crs::from_epsg(32632));
-    let rasters_crs = skyloc_core::raster::read_info(folder.join(&other.map.ortho[0])).unwrap();
+    let rasters_crs = skyloc_io::raster::read_info(folder.join(&other.map.ortho[0])).unwrap();
     if rasters_crs.crs.is_some() {
         let e = build::build(
             &BuildInput {
@@ -232,12 +232,12 @@ fn bad_inputs_are_reported() {
     let mut other = Flight::read(&folder).unwrap();
     other.crs = Some(skyloc_core::crs::Crs::from_epsg(32615));
     assert!(!other.map.dsm.is_empty());
-    let mut dsm = skyloc_core::raster::read_f32(folder.join(&other.map.dsm[0])).unwrap();
+    let mut dsm = skyloc_io::raster::read_f32(folder.join(&other.map.dsm[0])).unwrap();
     dsm.crs = Some(skyloc_core::crs::Crs::from_epsg(32616));
-    skyloc_core::raster::geotiff::write_f32(
+    skyloc_io::raster::geotiff::write_f32(
         &folder.join("dsm-other-crs.tif"),
         &dsm,
-        &skyloc_core::raster::geotiff::WriteOptions::default(),
+        &skyloc_io::raster::geotiff::WriteOptions::default(),
     )
     .unwrap();
     other.map.dsm = vec!["dsm-other-crs.tif".into()];
@@ -341,10 +341,10 @@ fn ccw(mut p: Vec<[f64; 2]>) -> Vec<[f64; 2]> {
 fn uav_visloc_area_builds_a_lat_lon_dataset() {
     use skyloc_core::crs::Crs;
     use skyloc_core::raster::Raster;
-    use skyloc_core::raster::geotiff::{WriteOptions, write_u8};
     use skyloc_dataset::inputs::visloc::{
         RANGE_CSV, VisLocFlight, VisLocParams, geotransform_from_corners,
     };
+    use skyloc_io::raster::geotiff::{WriteOptions, write_u8};
     // A UAV-VisLoc-like area "03": a lon/lat satellite map (its
     // georeference only in the range CSV, as some published maps), a
     // flight CSV and drone images.

@@ -451,7 +451,10 @@ mod tests {
         let bytes = skyloc_nn::onnx::to_onnx_bytes(&other).unwrap();
         let m = Model::from_bytes(&bytes, "other", &InferOptions::default()).unwrap();
         let e = Enhancer::new(m, EnhanceParams::default()).unwrap_err();
-        assert!(e.is_bad_input() && e.to_string().contains("embed"), "{e}");
+        assert!(
+            skyloc_core::Classify::is_bad_input(&e) && e.to_string().contains("embed"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -466,9 +469,13 @@ mod tests {
         assert_eq!(g.channels, 1);
         // The shipped metrics are the training command's output, and the
         // model they describe beats every baseline on PSNR and SSIM.
-        let m: serde_json::Value = serde_json::from_str(BUILTIN_METRICS).unwrap();
-        let table: crate::eval::EvalTable = serde_json::from_value(m["heldout"].clone()).unwrap();
-        assert!(table.beats_all("model"), "{}", table.markdown());
+        #[cfg(feature = "train")]
+        {
+            let m: serde_json::Value = serde_json::from_str(BUILTIN_METRICS).unwrap();
+            let table: crate::eval::EvalTable =
+                serde_json::from_value(m["heldout"].clone()).unwrap();
+            assert!(table.beats_all("model"), "{}", table.markdown());
+        }
         let c: serde_json::Value = serde_json::from_str(BUILTIN_CONFIG).unwrap();
         assert!(c["train"]["steps"].as_u64().unwrap() > 0);
         assert_eq!(

@@ -1,5 +1,6 @@
 //! The one error type of skyloc-enhance.
 
+use skyloc_core::{Classify, ErrorKind, io_kind};
 use std::path::PathBuf;
 
 /// Everything that can go wrong in skyloc-enhance.
@@ -9,6 +10,7 @@ pub enum Error {
     #[error(transparent)]
     Nn(#[from] skyloc_nn::Error),
     /// The simulator failed while making training or evaluation data.
+    #[cfg(feature = "train")]
     #[error(transparent)]
     Sim(#[from] skyloc_sim::Error),
     /// A core routine (file I/O) failed.
@@ -72,26 +74,22 @@ impl Error {
         }
     }
 
-    /// True for problems with the input (an unreadable, corrupt or
-    /// unsupported image or model file, a model that is not an enhancer, a
-    /// bad parameter), false for internal failures.
-    pub fn is_bad_input(&self) -> bool {
-        match self {
-            Self::Image { .. } | Self::Io { .. } | Self::Param { .. } | Self::Model { .. } => true,
-            Self::Nn(e) => matches!(
-                e,
-                skyloc_nn::Error::Model { .. }
-                    | skyloc_nn::Error::Input { .. }
-                    | skyloc_nn::Error::Io { .. }
-                    | skyloc_nn::Error::Param { .. }
-                    | skyloc_nn::Error::OnnxRuntime(_)
-            ),
-            _ => false,
-        }
-    }
-
     /// A candle error during training or loss computation.
     pub fn train(e: impl std::fmt::Display) -> Self {
         Self::Nn(skyloc_nn::Error::train(e))
+    }
+}
+
+impl Classify for Error {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            Self::Nn(e) => e.kind(),
+            #[cfg(feature = "train")]
+            Self::Sim(e) => e.kind(),
+            Self::Core(e) => e.kind(),
+            Self::Metrics(e) => e.kind(),
+            Self::Io { source, .. } => io_kind(source),
+            Self::Image { .. } | Self::Param { .. } | Self::Model { .. } => ErrorKind::BadInput,
+        }
     }
 }

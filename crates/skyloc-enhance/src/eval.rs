@@ -5,6 +5,10 @@
 use serde::{Deserialize, Serialize};
 use skyloc_metrics::image::{noise_sigma, psnr, snr_db, ssim};
 
+/// Default seed of the held-out degradations the evaluation (and training's
+/// held-out check) uses.
+pub const DEFAULT_EVAL_SEED: u64 = 7;
+
 use crate::baseline::{ClaheParams, DEFAULT_GAMMA_TARGET, adaptive_gamma, clahe, fixed_gamma};
 use crate::frame::Frame;
 use crate::{Error, Result};
@@ -197,7 +201,7 @@ pub fn evaluate_enhancer(enh: &crate::Enhancer, cache: &std::path::Path) -> Resu
     let model = |f: &Frame| Ok(crate::enhance::enhance_with(&run, multiple, f, &params)?.0);
     let mut tables = vec![evaluate_with_baselines(
         &format!("held-out procedural scene {}", p.heldout_seed),
-        &set.heldout_pairs(crate::train::DEFAULT_EVAL_SEED)?,
+        &set.heldout_pairs(DEFAULT_EVAL_SEED)?,
         Some(&model),
     )?];
     let b = brighton_pairs()?;

@@ -61,8 +61,8 @@ pub const DEFAULT_WARMUP: u64 = 50;
 pub const DEFAULT_CHECKPOINT_EVERY: u64 = 250;
 /// Default log interval.
 pub const DEFAULT_LOG_EVERY: u64 = 25;
-/// Default seed of the held-out degradations.
-pub const DEFAULT_EVAL_SEED: u64 = 7;
+/// Default seed of the held-out degradations (owned by [`crate::eval`]).
+pub use crate::eval::DEFAULT_EVAL_SEED;
 /// Default gradient-norm clip.
 pub const DEFAULT_GRAD_CLIP: f64 = 1.0;
 

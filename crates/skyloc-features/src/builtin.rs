@@ -7,6 +7,7 @@ use skyloc_nn::infer::{InferOptions, Model};
 use skyloc_nn::Graph;
 
 use crate::model::{EffiVggParams, build_deploy_skeleton};
+#[cfg(feature = "train")]
 use crate::train::TrainFeaturesReport;
 use crate::{Error, Result};
 
@@ -65,7 +66,9 @@ pub fn graph() -> Result<Graph> {
     Ok(g)
 }
 
-/// The shipped training report.
+/// The shipped training report (feature `train`: its type is the training
+/// run's).
+#[cfg(feature = "train")]
 pub fn report() -> Result<TrainFeaturesReport> {
     serde_json::from_str(METRICS).map_err(Error::train)
 }
@@ -95,12 +98,15 @@ mod tests {
         }
         // The shipped results: R@1 at least 3x both baselines, and the
         // fused graph equal to the multi-branch one.
-        let r = report().unwrap();
-        let r1 = |m: &str| r.results.iter().find(|x| x.method == m).unwrap().r1;
-        let trained = r1("EffiVGG trained");
-        assert!(trained >= 3.0 * r1("EffiVGG untrained"), "{r:?}");
-        assert!(trained >= 3.0 * r1("raw pixels 16x16"), "{r:?}");
-        assert!(r.reparam_max_abs_diff < 1e-4);
+        #[cfg(feature = "train")]
+        {
+            let r = report().unwrap();
+            let r1 = |m: &str| r.results.iter().find(|x| x.method == m).unwrap().r1;
+            let trained = r1("EffiVGG trained");
+            assert!(trained >= 3.0 * r1("EffiVGG untrained"), "{r:?}");
+            assert!(trained >= 3.0 * r1("raw pixels 16x16"), "{r:?}");
+            assert!(r.reparam_max_abs_diff < 1e-4);
+        }
 
         // The graph rebuilt from the ONNX initializers is the same model.
         let g = graph().unwrap();

@@ -17,16 +17,10 @@ use skyloc_nn::Normalisation;
 use crate::retrieve::{RgbImage, preprocess};
 use crate::{Error, Result};
 
-/// Satellite tile folder of a dataset.
-pub const SATELLITE_DIR: &str = "satellite";
-/// Cross-area training pairs.
-pub const CROSS_TRAIN_JSON: &str = "cross-area-drone2sate-train.json";
-/// Cross-area test pairs.
-pub const CROSS_TEST_JSON: &str = "cross-area-drone2sate-test.json";
-/// The same-area test pairs of a dataset.
-pub const SAME_TEST_JSON: &str = "same-area-drone2sate-test.json";
-/// The tile index of a dataset.
-pub const TILES_JSON: &str = "tiles.json";
+/// The dataset layout's names (owned by `skyloc_dataset::layout`).
+pub use skyloc_dataset::layout::{
+    CROSS_TEST_JSON, CROSS_TRAIN_JSON, SAME_TEST_JSON, SAME_TRAIN_JSON, SATELLITE_DIR, TILES_JSON,
+};
 
 /// Preprocessed images, `[n, 3, size, size]` row-major.
 #[derive(Debug, Clone, PartialEq)]

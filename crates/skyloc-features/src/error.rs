@@ -1,5 +1,6 @@
 //! The one error type of skyloc-features.
 
+use skyloc_core::{Classify, ErrorKind, io_kind};
 use std::path::PathBuf;
 
 /// Everything that can go wrong in skyloc-features.
@@ -80,3 +81,17 @@ impl Error {
 
 /// Result with [`Error`].
 pub type Result<T> = std::result::Result<T, Error>;
+
+impl Classify for Error {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            Self::Nn(e) => e.kind(),
+            Self::Dataset(e) => e.kind(),
+            Self::Core(e) => e.kind(),
+            Self::Metrics(e) => e.kind(),
+            Self::Io { source, .. } => io_kind(source),
+            Self::Image { .. } | Self::Param { .. } => ErrorKind::BadInput,
+            Self::Graph { .. } | Self::Train(_) => ErrorKind::Internal,
+        }
+    }
+}

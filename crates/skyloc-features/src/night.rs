@@ -124,7 +124,7 @@ pub fn night_stack(
         .map(|&(i, r)| {
             let path = &paths[i];
             let bad = |e: &dyn std::fmt::Display| Error::image(path, e.to_string());
-            let img = skyloc_core::raster::read_u8(path)?;
+            let img = skyloc_io::raster::read_u8(path)?;
             if img.bands != RGB {
                 return Err(Error::image(
                     path,

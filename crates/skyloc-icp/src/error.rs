@@ -1,5 +1,6 @@
 //! The one error type of skyloc-icp.
 
+use skyloc_core::{Classify, ErrorKind};
 /// Result alias used throughout skyloc-icp.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
@@ -36,5 +37,18 @@ impl Error {
     /// An [`Error::InvalidParameter`] with the given message.
     pub fn param(message: impl Into<String>) -> Self {
         Self::InvalidParameter(message.into())
+    }
+}
+
+impl Classify for Error {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            Self::Core(e) => e.kind(),
+            // Too few points or degenerate geometry is a property of the
+            // clouds given.
+            Self::TooFewPoints { .. } | Self::InvalidParameter(_) | Self::Degenerate(_) => {
+                ErrorKind::BadInput
+            }
+        }
     }
 }

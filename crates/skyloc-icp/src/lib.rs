@@ -54,6 +54,9 @@ pub use icp::{
 };
 pub use kdtree::{KdTree, Neighbor};
 pub use multiscale::{MultiscaleResult, PyramidLevel, register_multiscale};
+/// The transform types of skyloc-icp's API (owned by skyloc-core), so that a
+/// project can depend on skyloc-icp alone.
+pub use skyloc_core::pose::{Quat, Sim3};
 pub use target::{DEFAULT_K_NEIGHBORS, Target, TargetOptions};
 
 #[cfg(test)]

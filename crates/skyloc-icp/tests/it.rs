@@ -8,10 +8,10 @@
 //!   true transform is the identity (see the test for why it only checks a
 //!   bounded drift).
 
-use skyloc_core::pointcloud::read;
 use skyloc_core::pose::Sim3;
 use skyloc_core::testing::shared_data;
 use skyloc_icp::{IcpParams, Method, Target, global, register, synthetic};
+use skyloc_io::pointcloud::read;
 
 /// Displacement (units of the cloud) of `p` under `t`.
 fn displacement(t: &Sim3, p: [f64; 3]) -> f64 {

@@ -16,9 +16,10 @@
 
 use skyloc_core::camera::{BrownDistortion, Intrinsics};
 use skyloc_core::pose::{EulerConvention, Pose};
-use skyloc_core::raster::{GeoTransform, Raster, read_f32, read_u8};
+use skyloc_core::raster::{GeoTransform, Raster};
 use skyloc_core::testing::shared_data;
 use skyloc_dataset::inputs::odm::{OdmParams, OdmSurvey};
+use skyloc_io::raster::{read_f32, read_u8};
 use skyloc_match::testing::render_flat;
 use skyloc_match::{
     Elevation, LocateParams, MapImage, MapParams, MinimalSolver, frame_features, locate_features,
@@ -120,11 +121,8 @@ fn autzen(out: &Path, repeat: usize, solver: MinimalSolver) -> Option<serde_json
     let dist = BrownDistortion::default();
     save_png(&out.join("autzen_frame.png"), &frame);
     save_png(&out.join("autzen_map.png"), &map);
-    skyloc_core::raster::worldfile::write_world_file(
-        &out.join("autzen_map.pgw"),
-        &map.geo.unwrap(),
-    )
-    .unwrap();
+    skyloc_io::raster::worldfile::write_world_file(&out.join("autzen_map.pgw"), &map.geo.unwrap())
+        .unwrap();
     let mut params = LocateParams::default();
     params.ransac.solver = solver;
     let (mut t_map, mut t_det, mut t_pose) = (Vec::new(), Vec::new(), Vec::new());

@@ -1,5 +1,6 @@
 //! The one error type of skyloc-match.
 
+use skyloc_core::{Classify, ErrorKind};
 /// Result alias used throughout skyloc-match.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
@@ -26,5 +27,16 @@ impl Error {
     /// An [`Error::InvalidInput`] with the given message.
     pub fn input(message: impl Into<String>) -> Self {
         Self::InvalidInput(message.into())
+    }
+}
+
+impl Classify for Error {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            Self::Core(e) => e.kind(),
+            #[cfg(feature = "learned")]
+            Self::Nn(e) => e.kind(),
+            Self::InvalidInput(_) => ErrorKind::BadInput,
+        }
     }
 }

@@ -5,9 +5,10 @@
 
 use skyloc_core::camera::{BrownDistortion, FootprintParams, Intrinsics, ground_hit};
 use skyloc_core::pose::Pose;
-use skyloc_core::raster::{Dsm, GeoTransform, read_f32, read_u8};
+use skyloc_core::raster::GeoTransform;
 use skyloc_core::testing::shared_data;
 use skyloc_dataset::inputs::odm::{OdmParams, OdmSurvey};
+use skyloc_io::raster::{Dsm, read_f32, read_u8};
 use skyloc_match::gray::{self, Gray};
 use skyloc_match::testing::{render_flat, texture};
 use skyloc_match::{Elevation, LocateParams, MapImage, MapParams, locate};

@@ -1,5 +1,6 @@
 //! The crate's error type.
 
+use skyloc_core::{Classify, ErrorKind, io_kind};
 use std::path::PathBuf;
 
 /// Everything that can go wrong in skyloc-metrics.
@@ -83,4 +84,13 @@ pub(crate) fn read_text(path: &std::path::Path) -> Result<String> {
             format!("not UTF-8 text (byte {})", e.utf8_error().valid_up_to()),
         )
     })
+}
+
+impl Classify for Error {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            Self::Io { source, .. } => io_kind(source),
+            Self::Line { .. } | Self::File { .. } | Self::Invalid(_) => ErrorKind::BadInput,
+        }
+    }
 }

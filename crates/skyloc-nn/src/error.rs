@@ -1,5 +1,6 @@
 //! The one error type of skyloc-nn.
 
+use skyloc_core::{Classify, ErrorKind, io_kind};
 use std::path::PathBuf;
 
 /// Everything that can go wrong in skyloc-nn.
@@ -87,5 +88,21 @@ impl Error {
     /// A training error from anything printable (candle errors included).
     pub fn train(e: impl std::fmt::Display) -> Self {
         Self::Train(e.to_string())
+    }
+}
+
+impl Classify for Error {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            Self::Io { source, .. } => io_kind(source),
+            Self::Model { .. }
+            | Self::Input { .. }
+            | Self::Inference { .. }
+            | Self::Checkpoint { .. }
+            | Self::Param { .. } => ErrorKind::BadInput,
+            // The ONNX Runtime library is missing or failed to start.
+            Self::OnnxRuntime(_) => ErrorKind::Environment,
+            Self::Graph { .. } | Self::Train(_) => ErrorKind::Internal,
+        }
     }
 }

@@ -7,8 +7,9 @@
 //!   [`contract`] in the metadata.
 //! - [`infer`]: inference behind one trait, with the tract backend (pure
 //!   Rust, default) and ONNX Runtime (feature `onnxruntime`).
-//! - [`train`]: CPU training with candle: the graph interpreter, AdamW, a
-//!   cosine schedule, safetensors checkpoints, resumable seeded runs.
+//! - `train` (feature `train`): CPU training with candle: the graph
+//!   interpreter, AdamW, a cosine schedule, safetensors checkpoints,
+//!   resumable seeded runs. Inference builds without candle.
 //!
 //! Frames: tensors are NCHW, row-major, f32; images are in [0, 1] unless a
 //! model's contract says otherwise.
@@ -22,6 +23,7 @@ pub mod onnx;
 pub mod reference;
 pub mod rng;
 pub mod tensor;
+#[cfg(feature = "train")]
 pub mod train;
 
 pub use contract::{Dim, ModelContract, Normalisation, TensorSpec};

@@ -6,10 +6,11 @@
 
 use skyloc_nn::infer::InferOptions;
 
+use crate::Result;
 use crate::regress::PoseRegressor;
+#[cfg(feature = "train")]
 use crate::train::TrainPoseReport;
 use crate::views::ViewIndex;
-use crate::{Error, Result};
 
 /// The shipped model (ONNX: the shipped EffiVGG backbone + the pose head).
 pub const MODEL: &[u8] = include_bytes!("../model/pose.onnx");
@@ -37,9 +38,11 @@ pub fn views() -> Result<ViewIndex> {
     ViewIndex::from_parts(VIEWS_JSON, VIEWS_NPY, std::path::Path::new(VIEWS_NAME))
 }
 
-/// The shipped training report.
+/// The shipped training report (feature `train`: its type is the training
+/// run's).
+#[cfg(feature = "train")]
 pub fn report() -> Result<TrainPoseReport> {
-    serde_json::from_str(METRICS).map_err(Error::train)
+    serde_json::from_str(METRICS).map_err(crate::Error::train)
 }
 
 #[cfg(test)]
@@ -58,21 +61,24 @@ mod tests {
         let p = r.predict(&[img]).unwrap();
         assert_eq!(p.len(), 1);
         assert!(p[0].rotation.w() >= 0.0);
-        let rep = report().unwrap();
-        let row = |c: &str| {
-            rep.results
-                .iter()
-                .find(|x| x.condition == c)
-                .unwrap_or_else(|| panic!("no {c} row"))
-        };
-        // The shipped results: held-out day and night, and training frames.
-        let day = row("day");
-        assert_eq!(day.localised, day.frames);
-        assert!(day.rmse_m.is_finite());
-        assert!(row("night").rmse_m.is_finite());
-        let train = row("day (training frames)");
-        assert!(train.rmse_m <= day.rmse_m, "{train:?} {day:?}");
-        assert!(train.median_m < 100.0, "{train:?}");
+        #[cfg(feature = "train")]
+        {
+            let rep = report().unwrap();
+            let row = |c: &str| {
+                rep.results
+                    .iter()
+                    .find(|x| x.condition == c)
+                    .unwrap_or_else(|| panic!("no {c} row"))
+            };
+            // The shipped results: held-out day and night, and training frames.
+            let day = row("day");
+            assert_eq!(day.localised, day.frames);
+            assert!(day.rmse_m.is_finite());
+            assert!(row("night").rmse_m.is_finite());
+            let train = row("day (training frames)");
+            assert!(train.rmse_m <= day.rmse_m, "{train:?} {day:?}");
+            assert!(train.median_m < 100.0, "{train:?}");
+        }
         // Produced by `skyloc train pose` with its defaults (threads aside).
         // The shipped views were embedded by the shipped EffiVGG.
         let v = views().unwrap();
@@ -83,13 +89,16 @@ mod tests {
         )
         .unwrap();
         assert!(v.len() >= 1000, "{}", v.len());
-        let shipped: crate::train::TrainPoseParams = serde_json::from_str(CONFIG).unwrap();
-        assert_eq!(
-            shipped,
-            crate::train::TrainPoseParams {
-                threads: shipped.threads,
-                ..crate::train::TrainPoseParams::default()
-            }
-        );
+        #[cfg(feature = "train")]
+        {
+            let shipped: crate::train::TrainPoseParams = serde_json::from_str(CONFIG).unwrap();
+            assert_eq!(
+                shipped,
+                crate::train::TrainPoseParams {
+                    threads: shipped.threads,
+                    ..crate::train::TrainPoseParams::default()
+                }
+            );
+        }
     }
 }

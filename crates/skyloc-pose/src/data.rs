@@ -7,12 +7,25 @@
 
 use std::path::{Path, PathBuf};
 
-use skyloc_core::flight::Flight;
 use skyloc_core::pose::{Pose, Quat};
+use skyloc_io::flight::Flight;
 use skyloc_nn::Normalisation;
 use skyloc_nn::rng::SplitMix64;
 
 use crate::{Error, Result};
+
+/// The world-to-camera rotation of a nadir camera with image up = north:
+/// camera x = east, y = south, z = down (180 degrees about x).
+pub const NADIR_NORTH_UP: [f64; 4] = [0.0, 1.0, 0.0, 0.0];
+
+/// The input normalisation a retrieval model's contract declares.
+pub(crate) fn input_norm(m: &skyloc_nn::infer::Model) -> Result<Normalisation> {
+    m.contract()
+        .inputs
+        .first()
+        .and_then(|i| i.normalisation.clone())
+        .ok_or_else(|| Error::param("features", "the model's input has no normalisation"))
+}
 
 /// RGB channels.
 const RGB: usize = 3;

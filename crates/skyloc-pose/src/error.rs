@@ -1,5 +1,6 @@
 //! The one error type of skyloc-pose.
 
+use skyloc_core::{Classify, ErrorKind, io_kind};
 use std::path::PathBuf;
 
 /// Everything that can go wrong in skyloc-pose.
@@ -89,3 +90,20 @@ impl Error {
 
 /// Result with [`Error`].
 pub type Result<T> = std::result::Result<T, Error>;
+
+impl Classify for Error {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            Self::Nn(e) => e.kind(),
+            Self::Features(e) => e.kind(),
+            Self::Enhance(e) => e.kind(),
+            Self::Match(e) => e.kind(),
+            Self::Icp(e) => e.kind(),
+            Self::Core(e) => e.kind(),
+            Self::Metrics(e) => e.kind(),
+            Self::Io { source, .. } => io_kind(source),
+            Self::Input { .. } | Self::Param { .. } => ErrorKind::BadInput,
+            Self::Train(_) => ErrorKind::Internal,
+        }
+    }
+}

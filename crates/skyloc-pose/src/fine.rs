@@ -18,7 +18,8 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use skyloc_core::camera::{BrownDistortion, Intrinsics};
 use skyloc_core::pose::Pose;
-use skyloc_core::raster::{Raster, read_f32, read_u8};
+use skyloc_core::raster::Raster;
+use skyloc_io::raster::{read_f32, read_u8};
 use skyloc_match::{Detector, Elevation, Features, LocateParams, MapImage, MapParams, Prior};
 
 use crate::data::Rgb;

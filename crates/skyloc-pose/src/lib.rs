@@ -7,7 +7,8 @@
 //!   head in one ONNX), the output conventions.
 //! - [`data`]: pose samples from flight folders, preprocessing,
 //!   augmentations.
-//! - [`train`]: `skyloc train pose`.
+//! - `train` (feature `train`): `skyloc train pose`. Without it the crate
+//!   is inference only (no candle, no simulator).
 //! - [`regress`]: running a deployed model.
 //! - [`localize`]: the per-frame pipeline with its failure reasons.
 //! - [`eval`]: RMSE / max / std tables and 6-DoF threshold accuracy.
@@ -33,6 +34,7 @@ pub mod localize;
 
 pub mod model;
 pub mod regress;
+#[cfg(feature = "train")]
 pub mod train;
 pub mod views;
 

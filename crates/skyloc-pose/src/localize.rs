@@ -57,23 +57,19 @@ use skyloc_nn::infer::Model;
 use skyloc_nn::{Normalisation, Tensor};
 
 use crate::data::Rgb;
+use crate::data::input_norm;
 use crate::fine::{FineParams, MatchMap, MatchSummary, match_frame};
 use crate::regress::PoseRegressor;
 use crate::views::{ViewEstimate, ViewIndex, ViewParams};
 use crate::{Error, Result};
 
-/// The world-to-camera rotation of a nadir camera with image up = north:
-/// camera x = east, y = south, z = down (180 degrees about x).
-pub const NADIR_NORTH_UP: [f64; 4] = [0.0, 1.0, 0.0, 0.0];
+pub use crate::data::NADIR_NORTH_UP;
 /// Frames darker than this mean luminance (in [0, 1]) are enhanced by the
 /// pipeline: rendered daylight frames are 0.3-0.45, night renderings
 /// 0.05-0.15 (the enhancer's own default gate, 0.35, is for stand-alone
 /// use on photos).
 pub const DEFAULT_LOW_LIGHT_LUMINANCE: f32 = 0.2;
-/// Satellite tile folder of a dataset.
-const SATELLITE_DIR: &str = "satellite";
-/// Tile index of a dataset.
-const TILES_JSON: &str = "tiles.json";
+use skyloc_dataset::layout::{SATELLITE_DIR, TILES_JSON};
 
 /// When to enhance.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -313,15 +309,6 @@ fn describe(features: &Model, size: usize, norm: &Normalisation, img: &Rgb) -> R
     Ok(out.swap_remove(0))
 }
 
-/// The input normalisation a retrieval model's contract declares.
-pub(crate) fn input_norm(m: &Model) -> Result<Normalisation> {
-    m.contract()
-        .inputs
-        .first()
-        .and_then(|i| i.normalisation.clone())
-        .ok_or_else(|| Error::param("features", "the model's input has no normalisation"))
-}
-
 impl MapIndex {
     /// Embeds the tiles of `dataset` with `features` (input side `size`)
     /// and prepares `cloud` (map frame points) for ICP.
@@ -338,7 +325,7 @@ impl MapIndex {
             .map(|t| dataset.join(SATELLITE_DIR).join(&t.name))
             .collect();
         let stack = skyloc_features::data::load_stack(&paths, size, &norm)?;
-        let (d, dim) = skyloc_features::train::embed_stack(features, &stack)?;
+        let (d, dim) = skyloc_features::embed::embed_stack(features, &stack)?;
         let descriptors = Tensor::new(vec![tiles.len(), dim], d)?;
         let cloud = match cloud {
             Some(p) => Some(Target::new(
@@ -368,7 +355,7 @@ pub fn dsm_cloud(dsm_files: &[PathBuf], step: usize) -> Result<Vec<[f64; 3]>> {
     }
     let mut pts = Vec::new();
     for f in dsm_files {
-        let r: Raster<f32> = skyloc_core::raster::read_f32(f)?;
+        let r: Raster<f32> = skyloc_io::raster::read_f32(f)?;
         let geo = r
             .geo
             .ok_or_else(|| Error::input(f, "the DSM is not georeferenced"))?;

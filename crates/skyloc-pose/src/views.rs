@@ -36,8 +36,8 @@ use skyloc_features::retrieve::top_k;
 use skyloc_nn::Tensor;
 use skyloc_nn::infer::Model;
 
+use crate::data::input_norm;
 use crate::data::load_flight;
-use crate::localize::input_norm;
 use crate::{Error, Result};
 
 /// Descriptor file of a view database.
@@ -208,7 +208,7 @@ impl ViewIndex {
         let mut dim = 0;
         for (i, chunk) in images.chunks(EMBED_CHUNK).enumerate() {
             let stack = skyloc_features::data::load_stack(chunk, size, &norm)?;
-            let (d, dm) = skyloc_features::train::embed_stack(features, &stack)?;
+            let (d, dm) = skyloc_features::embed::embed_stack(features, &stack)?;
             dim = dm;
             data.extend(d);
             progress(
@@ -423,7 +423,7 @@ mod tests {
     /// descriptors that get more similar to `e0` the nearer x is to 0.
     fn line(n: usize) -> ViewIndex {
         let dim = 4;
-        let [w, x, y, z] = crate::localize::NADIR_NORTH_UP;
+        let [w, x, y, z] = crate::data::NADIR_NORTH_UP;
         let q = Quat::new(w, x, y, z).unwrap();
         let mut data = Vec::new();
         let mut poses = Vec::new();

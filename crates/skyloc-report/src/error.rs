@@ -1,5 +1,6 @@
 //! The one error type of skyloc-report.
 
+use skyloc_core::{Classify, ErrorKind};
 use std::path::PathBuf;
 
 /// Everything that can go wrong in skyloc-report.
@@ -47,3 +48,13 @@ impl Error {
 
 /// `Result` with [`Error`].
 pub type Result<T> = std::result::Result<T, Error>;
+
+impl Classify for Error {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            Self::Core(e) => e.kind(),
+            Self::Image { .. } | Self::Invalid { .. } => ErrorKind::BadInput,
+            Self::Rerun { .. } => ErrorKind::Internal,
+        }
+    }
+}

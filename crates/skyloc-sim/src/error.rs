@@ -1,5 +1,6 @@
 //! The one error type of skyloc-sim.
 
+use skyloc_core::{Classify, ErrorKind};
 use std::path::PathBuf;
 
 /// Every failure skyloc-sim reports.
@@ -43,3 +44,14 @@ impl Error {
 
 /// `Result` with [`Error`].
 pub type Result<T> = std::result::Result<T, Error>;
+
+impl Classify for Error {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            Self::Core(e) => e.kind(),
+            Self::InvalidParams(_) | Self::Scene(_) | Self::Frame { .. } | Self::Image { .. } => {
+                ErrorKind::BadInput
+            }
+        }
+    }
+}

@@ -15,10 +15,11 @@ use crate::trajectory::{PriorNoise, Trajectory, prior_poses};
 use crate::{Error, Result};
 use image::ImageEncoder as _;
 use skyloc_core::camera::Intrinsics;
-use skyloc_core::flight::{Flight, FlightCamera, FlightFrame, FlightMap, PoseRecord};
-use skyloc_core::pointcloud;
 use skyloc_core::pose::Pose;
-use skyloc_core::raster::{Raster, geotiff};
+use skyloc_core::raster::Raster;
+use skyloc_io::flight::{Flight, FlightCamera, FlightFrame, FlightMap, PoseRecord};
+use skyloc_io::pointcloud;
+use skyloc_io::raster::geotiff;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -214,7 +215,7 @@ mod tests {
         assert_eq!(files.ortho.len(), 3 * 2);
         assert_eq!(files.labels.len(), 6);
         // The bottom-right tile is 4 x 4 px and starts at (8 m, 2 m).
-        let last = skyloc_core::raster::read_f32(dir.path().join(&files.dsm[5])).unwrap();
+        let last = skyloc_io::raster::read_f32(dir.path().join(&files.dsm[5])).unwrap();
         assert_eq!((last.width, last.height), (4, 4));
         let [x, y] = last.pixel_to_map(0.5, 0.5).unwrap();
         assert!(
@@ -560,9 +561,9 @@ pub fn add_variant(
     let needs_depth = chain.iter().any(|d| matches!(d, Degradation::Haze(_)));
     for (i, frame) in flight.frames.iter_mut().enumerate() {
         progress(i, n);
-        let img = skyloc_core::raster::read_u8(Flight::resolve(folder, &frame.image))?;
+        let img = skyloc_io::raster::read_u8(Flight::resolve(folder, &frame.image))?;
         let depth = match (&frame.depth, needs_depth) {
-            (Some(d), true) => Some(skyloc_core::raster::read_f32(Flight::resolve(folder, d))?),
+            (Some(d), true) => Some(skyloc_io::raster::read_f32(Flight::resolve(folder, d))?),
             _ => None,
         };
         let out = Degradation::apply_all(chain, &img, depth.as_ref(), seed.wrapping_add(i as u64))?;

@@ -534,7 +534,7 @@ impl RealScene {
         // Ortho tiles.
         let mut tiles = Vec::with_capacity(params.ortho.len());
         for p in &params.ortho {
-            let r = skyloc_core::raster::read_u8(p)?;
+            let r = skyloc_io::raster::read_u8(p)?;
             if !(1..=4).contains(&r.bands) {
                 return Err(Error::Scene(format!(
                     "{}: {} bands; an ortho needs 1 (grey), 2 (grey + alpha), 3 (RGB) or 4 (RGBA)",
@@ -572,7 +572,7 @@ impl RealScene {
                 }
                 let mut v = Vec::with_capacity(paths.len());
                 for p in paths {
-                    let mut r = skyloc_core::raster::read_f32(p)?;
+                    let mut r = skyloc_io::raster::read_f32(p)?;
                     if r.bands != 1 {
                         r = Raster {
                             data: r.band(0).unwrap_or_default(),
@@ -600,7 +600,7 @@ impl RealScene {
                     )));
                 }
                 // The cloud's CRS decides the units of the cell size.
-                let cloud = skyloc_core::pointcloud::read(path)?;
+                let cloud = skyloc_io::pointcloud::read(path)?;
                 agree(declared(&cloud.crs), path)?;
                 let resolved = crs
                     .as_ref()

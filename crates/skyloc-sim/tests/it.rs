@@ -2,8 +2,8 @@
 //! and a procedural flight folder is complete, valid and deterministic.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use skyloc_core::flight::Flight;
 use skyloc_core::pose::{Pose, Quat};
+use skyloc_io::flight::Flight;
 use skyloc_sim::output::{FlightParams, MapExportParams, write_flight};
 use skyloc_sim::procedural::{ProceduralParams, ProceduralScene};
 use skyloc_sim::real::{RealElevation, RealScene, RealSceneParams};

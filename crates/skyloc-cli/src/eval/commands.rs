@@ -1,7 +1,6 @@
 //! The `skyloc eval` subcommands: argument structs and report builders.
 
 use super::{OutputArgs, Report};
-use crate::BadInput;
 use anyhow::Context as _;
 use clap::{Args, ValueEnum};
 use serde::{Deserialize, Serialize};
@@ -38,9 +37,7 @@ const SEED_RIG_IMPROVED: [f64; 3] = [39.0, 86.0, 93.0];
 /// Default sample maximum of images (8-bit).
 const DEFAULT_IMAGE_MAX: f64 = 255.0;
 
-fn bad(msg: impl Into<String>) -> anyhow::Error {
-    anyhow::Error::new(BadInput(msg.into()))
-}
+use crate::bad;
 
 // ---------------------------------------------------------------- retrieval
 
@@ -1180,7 +1177,7 @@ pub struct ImageArgs {
 }
 
 fn load_image(path: &Path) -> anyhow::Result<skyloc_metrics::image::Image> {
-    let r = skyloc_core::raster::read_f32(path)?;
+    let r = skyloc_io::raster::read_f32(path)?;
     skyloc_metrics::image::Image::new(
         r.width,
         r.height,

@@ -507,7 +507,8 @@ fn stats_values_and_trajectory() {
 
 #[test]
 fn image_psnr_known_mse() {
-    use skyloc_core::raster::{Raster, geotiff};
+    use skyloc_core::raster::Raster;
+    use skyloc_io::raster::geotiff;
     let dir = tempfile::tempdir().unwrap();
     let p = |n: &str| dir.path().join(n);
     let (w, h) = (16usize, 16usize);

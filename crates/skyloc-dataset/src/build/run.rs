@@ -9,8 +9,8 @@ use crate::error::Warning;
 use crate::{Error, Result};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use skyloc_core::flight::{Flight, FlightFrame};
 use skyloc_core::fsutil::{read_text, write_bytes_atomic};
+use skyloc_io::flight::{Flight, FlightFrame};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -18,13 +18,10 @@ use std::path::{Path, PathBuf};
 const FRAMES_SUBDIR: &str = "frames";
 /// Where per-shard tile indices live inside [`STATE_DIR`].
 const TILES_SUBDIR: &str = "tiles";
-/// Output sub-folders (relative to the output folder).
-const DRONE_IMAGES: &str = "drone/images";
-const DRONE_LIDAR: &str = "drone/lidar";
-const DRONE_DEPTH: &str = "drone/depth";
-const SATELLITE: &str = "satellite";
-/// The merged tile index.
-const TILES_FILE: &str = "tiles.json";
+/// Output sub-folders and the merged tile index (the dataset layout).
+use crate::layout::{
+    DRONE_DEPTH, DRONE_IMAGES, DRONE_LIDAR, SATELLITE_DIR as SATELLITE, TILES_JSON as TILES_FILE,
+};
 /// Version of the per-frame record layout (part of the parameter hash).
 const RECORD_VERSION: u32 = 1;
 /// The parameters of the build, inside [`STATE_DIR`].
@@ -360,7 +357,7 @@ struct Context<'a> {
 
 /// Several DSM rasters answering as one elevation model (first hit wins,
 /// in the order of `map.dsm`).
-struct DsmMosaic(Vec<skyloc_core::raster::Dsm>);
+struct DsmMosaic(Vec<skyloc_io::raster::Dsm>);
 
 impl skyloc_core::elevation::ElevationModel for DsmMosaic {
     fn height_at(&self, x: f64, y: f64) -> Option<f64> {
@@ -535,7 +532,7 @@ fn crs_transform(
 
 /// Opens the ortho mosaic of the flight.
 fn open_map(input: &BuildInput) -> Result<(crate::tiles::MapSource, Vec<PathBuf>)> {
-    let manifest = input.root.join(skyloc_core::flight::FLIGHT_FILE);
+    let manifest = input.root.join(skyloc_io::flight::FLIGHT_FILE);
     if input.flight.map.ortho.is_empty() {
         return Err(Error::input(
             manifest,
@@ -551,7 +548,7 @@ fn open_map(input: &BuildInput) -> Result<(crate::tiles::MapSource, Vec<PathBuf>
         .collect();
     let mut rasters = paths
         .iter()
-        .map(skyloc_core::raster::read_u8)
+        .map(skyloc_io::raster::read_u8)
         .collect::<std::result::Result<Vec<_>, _>>()?;
     if let (Some(g), [r]) = (&input.flight.map.ortho_georef, rasters.as_mut_slice()) {
         r.geo = Some(g.geotransform);
@@ -581,7 +578,7 @@ pub fn work(
     shard: Shard,
     progress: &(dyn Fn(Progress<'_>) + Sync),
 ) -> Result<BuildReport> {
-    let manifest_path = input.root.join(skyloc_core::flight::FLIGHT_FILE);
+    let manifest_path = input.root.join(skyloc_io::flight::FLIGHT_FILE);
     if input.flight.frames.is_empty() {
         return Err(Error::input(manifest_path, "the flight has no frames"));
     }
@@ -620,7 +617,7 @@ pub fn work(
             .map
             .dsm
             .iter()
-            .map(|r| skyloc_core::raster::Dsm::open(input.path(r)))
+            .map(|r| skyloc_io::raster::Dsm::open(input.path(r)))
             .collect::<std::result::Result<Vec<_>, _>>()?;
         // Footprints intersect rays in the flight's frame with the DSM:
         // a DSM in another CRS would give silently wrong ground.
@@ -702,7 +699,7 @@ pub fn work(
     let map_cloud = match (&params.cloud, &input.flight.map.cloud) {
         (Some(_), Some(rel)) => {
             let path = input.path(rel);
-            let cloud = skyloc_core::pointcloud::read(&path)?;
+            let cloud = skyloc_io::pointcloud::read(&path)?;
             if crs_differ(cloud.crs.as_ref(), input.flight.crs.as_ref()) {
                 return Err(Error::input(
                     path,
@@ -940,7 +937,7 @@ fn frame_outputs(
     if let Some(stage) = &params.cloud {
         let source = match &frame.cloud {
             Some(rel) => Some(
-                skyloc_core::pointcloud::read(&ctx.input.path(rel))
+                skyloc_io::pointcloud::read(&ctx.input.path(rel))
                     .map_err(|e| ("cloud", e.to_string()))?,
             ),
             None => None,
@@ -969,10 +966,10 @@ fn frame_outputs(
                     crate::cloud::normalize_unit_sphere(&mut sampled);
                 }
                 let file = format!("{name}.ply");
-                skyloc_core::pointcloud::write(
+                skyloc_io::pointcloud::write(
                     &ctx.out.join(DRONE_LIDAR).join(&file),
                     &sampled,
-                    &skyloc_core::pointcloud::WriteOptions::default(),
+                    &skyloc_io::pointcloud::WriteOptions::default(),
                 )
                 .map_err(|e| ("output", e.to_string()))?;
                 lidar = Some(file);

@@ -75,10 +75,10 @@ use crate::error::Warning;
 use crate::{Error, Result};
 use skyloc_core::crs::Crs;
 use skyloc_core::elevation::ElevationModel;
-use skyloc_core::flight::{Flight, FlightCamera, FlightFrame, PoseRecord};
 use skyloc_core::geodesy::{UtmZone, lon_lat_to_utm_zone};
 use skyloc_core::pose::{Mat3, Pose, Quat};
-use skyloc_core::raster::{RasterInfo, read_f32, read_info};
+use skyloc_io::flight::{Flight, FlightCamera, FlightFrame, PoseRecord};
+use skyloc_io::raster::{RasterInfo, read_f32, read_info};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 

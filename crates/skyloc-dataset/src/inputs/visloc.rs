@@ -58,10 +58,11 @@ use crate::error::Warning;
 use crate::{Error, Result};
 use skyloc_core::camera::Intrinsics;
 use skyloc_core::crs::Crs;
-use skyloc_core::flight::{Flight, FlightCamera, FlightFrame, PoseRecord};
 use skyloc_core::geodesy::{UtmZone, lon_lat_to_utm_zone, utm_to_lon_lat};
 use skyloc_core::pose::{EulerConvention, Mat3, Pose, Quat};
-use skyloc_core::raster::{GeoTransform, read_info};
+use skyloc_core::raster::GeoTransform;
+use skyloc_io::flight::{Flight, FlightCamera, FlightFrame, PoseRecord};
+use skyloc_io::raster::read_info;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -667,7 +668,7 @@ impl VisLocFlight {
             Some(Crs::from_epsg(zone.to_epsg())),
         );
         flight.map.ortho = vec![sat.to_string_lossy().into_owned()];
-        flight.map.ortho_georef = Some(skyloc_core::flight::MapGeoref {
+        flight.map.ortho_georef = Some(skyloc_io::flight::MapGeoref {
             crs: Crs::from_epsg(VISLOC_MAP_EPSG),
             geotransform: geo,
         });

@@ -1,8 +1,8 @@
 use super::*;
 use skyloc_core::elevation::ElevationModel;
 use skyloc_core::pointcloud::PointCloud;
-use skyloc_core::raster::geotiff::{WriteOptions, write_f32, write_u8};
 use skyloc_core::testing::shared_data;
+use skyloc_io::raster::geotiff::{WriteOptions, write_f32, write_u8};
 
 fn geo_u8(w: usize, h: usize, geo: GeoTransform, crs: Option<Crs>) -> Raster<u8> {
     let data = (0..w * h * 3).map(|i| (i * 7 % 251) as u8 + 1).collect();
@@ -59,7 +59,7 @@ fn autzen_from_the_cloud() {
     assert!(info.crs.is_none());
     assert!((info.gsd - 0.3048).abs() < 1e-9);
     // The highest DSM cell is the highest point, in metres.
-    let cloud = skyloc_core::pointcloud::read(&las).unwrap();
+    let cloud = skyloc_io::pointcloud::read(&las).unwrap();
     let zmax = cloud
         .positions
         .iter()
@@ -83,7 +83,7 @@ fn autzen_from_the_cloud() {
     let mean = w.elevation.iter().map(|&z| f64::from(z)).sum::<f64>() / w.elevation.len() as f64;
     assert!(mean > 100.0 && mean < 200.0, "mean elevation {mean} m");
     // Colour at a pixel centre = the JPEG's bilinear sample.
-    let ortho = skyloc_core::raster::read_u8(&params.ortho[0]).unwrap();
+    let ortho = skyloc_io::raster::read_u8(&params.ortho[0]).unwrap();
     let [x, y] = w.pixel_center(100, 70);
     let [col, row] = ortho.map_to_pixel(x / 0.3048, y / 0.3048).unwrap();
     assert_eq!(w.rgb[70 * w.width + 100], sample_u8(&ortho, col, row));
@@ -112,7 +112,7 @@ fn autzen_whole_ortho_with_ground_outside_the_lidar() {
     };
     let lidar = RealScene::open(&params(None)).unwrap();
     let whole = RealScene::open(&params(Some(OutsideElevation::Ground))).unwrap();
-    let ortho = skyloc_core::raster::read_u8(&jpg).unwrap();
+    let ortho = skyloc_io::raster::read_u8(&jpg).unwrap();
     let (w, h) = (ortho.width as f64 * 0.3048, ortho.height as f64 * 0.3048);
     let [a, b] = [whole.info().min, whole.info().max];
     assert!(((b[0] - a[0]) - w).abs() < 1e-6 && ((b[1] - a[1]) - h).abs() < 1e-6);
@@ -154,7 +154,7 @@ fn brighton_from_the_dsm() {
     let w = s
         .window([c[0] - 20.0, c[1] - 15.0], [c[0] + 20.0, c[1] + 15.0], 0.5)
         .unwrap();
-    let mut raster = skyloc_core::raster::read_f32(&dsm).unwrap();
+    let mut raster = skyloc_io::raster::read_f32(&dsm).unwrap();
     if raster.bands > 1 {
         raster = Raster {
             data: raster.band(0).unwrap(),

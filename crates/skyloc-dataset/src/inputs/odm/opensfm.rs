@@ -4,7 +4,7 @@
 use crate::error::Warning;
 use crate::{Error, Result};
 use skyloc_core::camera::Intrinsics;
-use skyloc_core::flight::FlightCamera;
+use skyloc_io::flight::FlightCamera;
 use std::collections::BTreeMap;
 use std::path::Path;
 

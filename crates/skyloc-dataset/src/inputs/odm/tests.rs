@@ -1,8 +1,8 @@
 use super::*;
 use skyloc_core::geodesy::lon_lat_to_utm;
 use skyloc_core::raster::Raster;
-use skyloc_core::raster::geotiff::{WriteOptions, write_u8};
 use skyloc_core::testing::shared_data;
+use skyloc_io::raster::geotiff::{WriteOptions, write_u8};
 
 /// Independent reading of shots.geojson: filename -> (lon, lat, alt, rotation).
 fn raw_shots(path: &Path) -> BTreeMap<String, ([f64; 3], [f64; 3])> {
@@ -502,7 +502,7 @@ fn brighton_poses_match_the_ortho() {
         return;
     };
     let (flight, _) = OdmSurvey::open(&dir, &OdmParams::default()).unwrap();
-    let ortho = skyloc_core::raster::read_u8(&flight.map.ortho[0]).unwrap();
+    let ortho = skyloc_io::raster::read_u8(&flight.map.ortho[0]).unwrap();
     let dsm = read_f32(&flight.map.dsm[0]).unwrap();
     let gamma = flight.generator["grid_convergence_deg"].as_f64().unwrap();
     let offsets: Vec<f64> = (-8..=8).map(|i| f64::from(i) * 0.25).collect();

@@ -1,7 +1,7 @@
 use super::*;
 use skyloc_core::geodesy::lon_lat_to_utm;
 use skyloc_core::raster::Raster;
-use skyloc_core::raster::geotiff::{WriteOptions, write_u8};
+use skyloc_io::raster::geotiff::{WriteOptions, write_u8};
 
 /// Corners of the synthetic map: LT lat/lon, RB lat/lon.
 const CORNERS: [f64; 4] = [32.36, 119.80, 32.29, 119.90];

@@ -1,8 +1,8 @@
 use super::testutil::{Chunking, Spec, TestPoint, geokey_directory, record, sample_points, write};
 use super::*;
-use crate::Location;
-use crate::testing::shared_data;
 use proptest::prelude::*;
+use skyloc_core::Location;
+use skyloc_core::testing::shared_data;
 use std::sync::OnceLock;
 
 // ---------------------------------------------------------------- helpers
@@ -382,7 +382,7 @@ fn crs_from_geokeys_and_wkt() {
         geokey_directory(&[(1024, 0, 1, 1), (3072, 0, 1, 32615)]),
     ));
     let cloud = read_bytes(&write(&spec)).unwrap();
-    assert_eq!(cloud.crs, Some(crate::crs::Crs::from_epsg(32615)));
+    assert_eq!(cloud.crs, Some(skyloc_core::crs::Crs::from_epsg(32615)));
 
     // Geographic only, with double and ASCII params that must be in range.
     let mut spec = Spec::new(2, 0, points.clone());
@@ -682,7 +682,7 @@ fn brighton_model_laz() {
     );
     assert_eq!(cloud.colors.as_ref().unwrap()[0], [26, 32, 40]);
     assert_within_header_bounds(&bytes, &cloud);
-    assert_eq!(cloud.crs, Some(crate::crs::Crs::from_epsg(32615)));
+    assert_eq!(cloud.crs, Some(skyloc_core::crs::Crs::from_epsg(32615)));
     assert_eq!(cloud.crs.unwrap().utm_zone(), Some((15, true)));
 }
 
@@ -729,7 +729,7 @@ fn speed() {
 
 // ---------------------------------------------------------------- fuzzing
 
-use crate::testing::fuzz_cases;
+use skyloc_core::testing::fuzz_cases;
 
 /// Small valid files of many kinds, the seeds of the mutations.
 fn seeds() -> &'static [Vec<u8>] {

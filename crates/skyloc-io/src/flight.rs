@@ -25,12 +25,12 @@
 //! scalar-first unit quaternion; the camera frame is x right, y down, z
 //! forward.
 
-use crate::camera::{BrownDistortion, Intrinsics};
-use crate::crs::Crs;
-use crate::fsutil::{read_text, write_bytes_atomic};
-use crate::pose::{Pose, Quat};
 use crate::{Error, Location, Result};
 use serde::{Deserialize, Serialize};
+use skyloc_core::camera::{BrownDistortion, Intrinsics};
+use skyloc_core::crs::Crs;
+use skyloc_core::fsutil::{read_text, write_bytes_atomic};
+use skyloc_core::pose::{Pose, Quat};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
@@ -162,7 +162,7 @@ pub struct MapGeoref {
     /// The CRS of the raster's map coordinates.
     pub crs: Crs,
     /// Pixel (corner convention) to map coordinates.
-    pub geotransform: crate::raster::GeoTransform,
+    pub geotransform: skyloc_core::raster::GeoTransform,
 }
 
 /// A world-to-camera pose as stored: scalar-first unit quaternion and

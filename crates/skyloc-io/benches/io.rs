@@ -4,7 +4,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // benchmark code
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use skyloc_core::pointcloud::{PcdEncoding, PlyEncoding, PointCloud, Precision, pcd, ply, xyz};
+use skyloc_core::pointcloud::PointCloud;
+use skyloc_io::pointcloud::{PcdEncoding, PlyEncoding, Precision, pcd, ply, xyz};
 use std::hint::black_box;
 
 /// Points in the benchmark cloud.

@@ -9,9 +9,10 @@
 use super::geotiff;
 use super::worldfile;
 use super::{GeoTransform, Raster};
-use crate::crs::Crs;
-use crate::elevation::ElevationModel;
-use crate::{Error, Location, Result, fsutil};
+use crate::{Error, Location, Result};
+use skyloc_core::crs::Crs;
+use skyloc_core::elevation::ElevationModel;
+use skyloc_core::fsutil;
 use std::io::{BufReader, Cursor, Read};
 use std::path::Path;
 
@@ -208,7 +209,7 @@ fn check_jpeg(path: &Path, bytes: &[u8]) -> Result<()> {
     d.decode().map(drop).map_err(|e| {
         Error::parse(
             path,
-            crate::Location::Byte(0),
+            skyloc_core::Location::Byte(0),
             format!("corrupt or truncated JPEG ({e})"),
         )
     })
@@ -333,15 +334,29 @@ mod tests {
     use super::*;
 
     #[test]
+    fn dsm_skips_nodata_and_nan_like_its_raster() {
+        let mut r = Raster::new(3, 2, 1, vec![0.0, 1.0, 2.0, 3.0, 4.0, 5.0]).unwrap();
+        r.geo = Some(GeoTransform::north_up(100.0, 50.0, 2.0, 2.0));
+        r.nodata = Some(-9999.0);
+        r.data[1] = -9999.0;
+        r.data[5] = f32::NAN;
+        let dsm = Dsm::new(r.clone());
+        assert_eq!(dsm.height_range(), (0.0, 4.0));
+        assert_eq!(dsm.height_range(), r.height_range());
+        assert_eq!(dsm.height_at(101.0, 49.0), Some(0.0));
+        assert_eq!(dsm.height_at(101.5, 48.0), r.height_at(101.5, 48.0));
+    }
+
+    #[test]
     fn truncated_or_bit_flipped_jpegs_are_refused_and_real_ones_read() {
-        let Some(dir) = crate::testing::shared_data("autzen") else {
+        let Some(dir) = skyloc_core::testing::shared_data("autzen") else {
             eprintln!("skipped: ../shared/data/autzen not found");
             return;
         };
         let src = dir.join("autzen.jpg");
         let good = read_u8(&src).unwrap();
         assert_eq!((good.width, good.height), (3248, 4385));
-        if let Some(b) = crate::testing::shared_data("brighton/images") {
+        if let Some(b) = skyloc_core::testing::shared_data("brighton/images") {
             for e in std::fs::read_dir(b).unwrap().flatten() {
                 read_u8(e.path()).unwrap_or_else(|err| panic!("{err}"));
             }
@@ -368,7 +383,7 @@ mod tests {
         assert!(e.contains("corrupt or truncated JPEG"), "{e}");
     }
     use crate::raster::geotiff::{WriteOptions, encode_f32};
-    use crate::testing::shared_data;
+    use skyloc_core::testing::shared_data;
 
     #[test]
     fn rgb_byte_info_and_pixels() {

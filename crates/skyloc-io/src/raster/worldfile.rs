@@ -9,9 +9,9 @@
 //! a pixel: `x0 = C - A/2 - B/2`, `y0 = F - D/2 - E/2`; writing shifts back.
 
 use super::GeoTransform;
-use crate::crs::Crs;
-use crate::fsutil;
 use crate::{Error, Location, ParseError, Result};
+use skyloc_core::crs::Crs;
+use skyloc_core::fsutil;
 use std::path::{Path, PathBuf};
 
 /// Number of values in a world file.
@@ -188,10 +188,10 @@ fn truncate(s: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::testing::shared_data;
     use proptest::prelude::*;
+    use skyloc_core::testing::shared_data;
 
-    use crate::testing::fuzz_cases;
+    use skyloc_core::testing::fuzz_cases;
 
     #[test]
     fn centre_to_corner() {

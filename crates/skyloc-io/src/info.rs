@@ -4,11 +4,11 @@
 //! PLY, PCD, LAS/LAZ, XYZ, NPY; rasters: GeoTIFF/TIFF, PNG, JPEG with world
 //! files) and summarises it as a [`FileInfo`].
 
-use crate::crs::Crs;
-use crate::fsutil::extension_lower;
 use crate::pointcloud::{self, Format};
 use crate::{Error, Result, raster};
 use serde::Serialize;
+use skyloc_core::crs::Crs;
+use skyloc_core::fsutil::extension_lower;
 use std::path::Path;
 
 /// What kind of data a file holds.
@@ -69,7 +69,7 @@ const RASTER_EXTENSIONS: &[&str] = &["tif", "tiff", "gtiff", "png", "jpg", "jpeg
 pub fn inspect(path: &Path) -> Result<FileInfo> {
     // Missing, a link loop, a directory, a device or a FIFO: named here,
     // before any reader opens it.
-    drop(crate::fsutil::open_regular(path)?);
+    drop(skyloc_core::fsutil::open_regular(path)?);
     let ext = extension_lower(path);
     if RASTER_EXTENSIONS.contains(&ext.as_str()) {
         return inspect_raster(path, &ext);

@@ -164,11 +164,11 @@ fn laz_err(at: u64, e: impl std::fmt::Display) -> ParseError {
 /// values taken from the bit stream; corrupt streams (which no validation
 /// short of decoding can detect) make it index out of bounds and panic, as
 /// do its debug assertions. This is the last line of defence: the panic is
-/// caught here quietly ([`crate::guard::catch_quiet`]: nothing reaches
+/// caught here quietly ([`skyloc_core::guard::catch_quiet`]: nothing reaches
 /// stderr) and reported as
 /// a parse error at `at`. Everything that can be validated beforehand is.
 fn guarded<T>(at: u64, f: impl FnOnce() -> Result<T, ParseError>) -> Result<T, ParseError> {
-    crate::guard::catch_quiet(f)
+    skyloc_core::guard::catch_quiet(f)
         .unwrap_or_else(|_| Err(err(at, "corrupt LAZ data: the LASzip decoder failed on it")))
 }
 

@@ -36,9 +36,9 @@
 //! LAZ is decoded on a small dedicated thread pool (one thread per rayon
 //! thread, 64 MiB stacks of reserved, lazily committed memory).
 
-use crate::pointcloud::PointCloud;
 use crate::{ParseError, Result};
 use rayon::prelude::*;
+use skyloc_core::pointcloud::PointCloud;
 use std::path::Path;
 
 mod bytes;
@@ -265,7 +265,7 @@ pub fn read_bytes(bytes: &[u8]) -> std::result::Result<PointCloud, ParseError> {
     let crs = crs_from_vlrs(&vlrs)?;
     let n = usize::try_from(header.point_count).map_err(|_| {
         ParseError::new(
-            crate::Location::Byte(107),
+            skyloc_core::Location::Byte(107),
             "point count does not fit in memory",
         )
     })?;
@@ -346,13 +346,13 @@ fn decode_laz(
 
 /// Read a LAS or LAZ file (see [`read_bytes`]); errors name the file.
 pub fn read(path: &Path) -> Result<PointCloud> {
-    let bytes = crate::fsutil::read_file(path)?;
+    let bytes = skyloc_core::fsutil::read_file(path)?;
     read_bytes(&bytes).map_err(|e| e.in_file(path))
 }
 
 /// True when every colour channel is at most 255: the file most likely
 /// stores 8-bit colours in the 16-bit LAS fields (multiply by
-/// [`crate::pointcloud::COLOR8_TO_16`] to get true 16-bit values). False
+/// [`skyloc_core::pointcloud::COLOR8_TO_16`] to get true 16-bit values). False
 /// for an empty slice.
 pub fn colors_are_8bit(colors: &[[u16; 3]]) -> bool {
     !colors.is_empty()

@@ -1,32 +1,14 @@
 //! Point clouds: one type for every source (LiDAR, photogrammetry, depth
-//! maps, simulation) and readers/writers for the formats the field uses.
+//! maps, simulation).
 //!
 //! Coordinates are kept exactly as the file gives them, after applying any
 //! scale/offset the format defines (LAS), in `f64` so that projected
 //! coordinates (UTM, state plane) keep millimetre precision. The frame is the
-//! file's: [`PointCloud::crs`] records it when the file says.
-//!
-//! | format | read | write |
-//! |---|---|---|
-//! | PLY | ascii, binary LE/BE, any property order | ascii, binary LE/BE |
-//! | PCD | ascii, binary, binary_compressed | ascii, binary |
-//! | LAS / LAZ | 1.0-1.4, point formats 0-10 | - |
-//! | XYZ text | `x y z [r g b]` / `x,y,z,...` | yes |
-//! | NPY | N x 3 (or N x k, first 3 used), f32/f64, C or Fortran order | N x 3 f64 |
+//! file's: [`PointCloud::crs`] records it when the file says. The readers and
+//! writers (PLY, PCD, LAS/LAZ, XYZ, NPY) are in `skyloc-io`.
 
 use crate::crs::Crs;
 use serde::{Deserialize, Serialize};
-
-pub mod las;
-pub mod npy;
-pub mod pcd;
-pub mod ply;
-pub mod xyz;
-
-mod io;
-pub use io::{Format, WriteOptions, read, write};
-pub use pcd::PcdEncoding;
-pub use ply::{PlyEncoding, Precision};
 
 /// Axis-aligned bounds of a set of points.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

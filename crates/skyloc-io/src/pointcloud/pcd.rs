@@ -872,8 +872,8 @@ fn encode_point(
 mod tests {
     use super::super::io::testutil::*;
     use super::*;
-    use crate::testing::shared_data;
     use proptest::prelude::*;
+    use skyloc_core::testing::shared_data;
 
     fn to_bytes(cloud: &PointCloud, e: PcdEncoding, p: Precision) -> Vec<u8> {
         let mut out = Vec::new();

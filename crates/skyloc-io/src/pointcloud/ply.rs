@@ -29,8 +29,8 @@ use super::io::{
     self, ColorSource, Columns, Field, Has, Kind, Layout, Record, Tokens, class_from_f64,
     color_from_f64, is_blank, show,
 };
-use crate::crs::Crs;
 use crate::{Location, ParseError};
+use skyloc_core::crs::Crs;
 use std::io::Write;
 
 /// How a PLY file encodes its data.
@@ -56,16 +56,7 @@ impl PlyEncoding {
     }
 }
 
-/// Precision of positions in written files (shared by every writer).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Precision {
-    /// Single precision (`float`, `<f4`); loses precision beyond about 7
-    /// significant digits (millimetres at 10 km).
-    F32,
-    /// Double precision (`double`, `<f8`): lossless, the default.
-    #[default]
-    F64,
-}
+pub use super::io::Precision;
 
 /// The type of a property.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -13,12 +13,6 @@ use crate::crs::Crs;
 use crate::elevation::ElevationModel;
 use serde::{Deserialize, Serialize};
 
-pub mod geotiff;
-pub mod worldfile;
-
-mod io;
-pub use io::{Dsm, RasterInfo, read_f32, read_info, read_u8};
-
 /// Affine map from pixel coordinates `(col, row)` to map coordinates:
 /// `x = x0 + dx_col*col + dx_row*row`, `y = y0 + dy_col*col + dy_row*row`
 /// (GDAL's geotransform order).
@@ -283,7 +277,7 @@ impl Raster<f32> {
 
 /// Band 0 as a height field. Without a georeference, map coordinates are
 /// pixel coordinates. `height_range` scans every sample on each call; wrap
-/// the raster in [`Dsm`] to compute it once.
+/// the raster in `skyloc_io::raster::Dsm` to compute it once.
 impl ElevationModel for Raster<f32> {
     fn height_at(&self, x: f64, y: f64) -> Option<f64> {
         let [col, row] = self.geo.unwrap_or(IDENTITY_TRANSFORM).map_to_pixel(x, y)?;
@@ -345,9 +339,6 @@ mod tests {
             Some((0.75 * 0.5 * 0.0 + 0.75 * 0.5 * 3.0 + 0.25 * 0.5 * 4.0) / 0.875)
         );
         assert_eq!(r.height_range(), (0.0, 4.0));
-        let dsm = Dsm::new(r.clone());
-        assert_eq!(dsm.height_range(), (0.0, 4.0));
-        assert_eq!(dsm.height_at(101.0, 49.0), Some(0.0));
         let all_nodata = Raster::new(1, 1, 1, vec![f32::NAN]).unwrap();
         assert_eq!(all_nodata.height_range(), (0.0, 0.0));
         assert_eq!(all_nodata.height_at(0.5, 0.5), None);

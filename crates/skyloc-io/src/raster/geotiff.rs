@@ -26,9 +26,9 @@
 //! (or WKT) and nodata value.
 
 use super::{GeoTransform, Raster, RasterInfo};
-use crate::crs::Crs;
 use crate::{Error, Location, ParseError, Result};
 use rayon::prelude::*;
+use skyloc_core::crs::Crs;
 use std::collections::BTreeMap;
 use std::io::{Cursor, Read, Seek, Write};
 use std::path::Path;
@@ -1264,13 +1264,13 @@ pub fn encode_u8(raster: &Raster<u8>, options: &WriteOptions) -> Result<Vec<u8>>
 /// Write an `f32` raster as a GeoTIFF file (atomically).
 pub fn write_f32(path: &Path, raster: &Raster<f32>, options: &WriteOptions) -> Result<()> {
     let bytes = encode_f32(raster, options)?;
-    crate::fsutil::write_bytes_atomic(path, &bytes)
+    skyloc_core::fsutil::write_bytes_atomic(path, &bytes)
 }
 
 /// Write a `u8` raster as a GeoTIFF file (atomically).
 pub fn write_u8(path: &Path, raster: &Raster<u8>, options: &WriteOptions) -> Result<()> {
     let bytes = encode_u8(raster, options)?;
-    crate::fsutil::write_bytes_atomic(path, &bytes)
+    skyloc_core::fsutil::write_bytes_atomic(path, &bytes)
 }
 
 /// The chunk grid of a written image.
@@ -1683,10 +1683,10 @@ fn write_tiff<W: Write + Seek, K: TiffKind>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::testing::shared_data;
     use proptest::prelude::*;
+    use skyloc_core::testing::shared_data;
 
-    use crate::testing::fuzz_cases;
+    use skyloc_core::testing::fuzz_cases;
 
     /// A `w` x `h` x `bands` raster with varied values, a NaN and nodata.
     fn sample_f32(w: usize, h: usize, bands: usize) -> Raster<f32> {

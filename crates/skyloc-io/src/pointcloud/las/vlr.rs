@@ -4,8 +4,8 @@
 
 use super::bytes::{Reader, fixed_string};
 use super::header::{EVLR_HEADER_SIZE, LasHeader, VLR_HEADER_SIZE};
-use crate::crs::Crs;
 use crate::{Location, ParseError};
+use skyloc_core::crs::Crs;
 
 /// User ID of the records that carry the CRS.
 pub const USER_PROJECTION: &str = "LASF_Projection";
