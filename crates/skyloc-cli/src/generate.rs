@@ -5,6 +5,7 @@ use clap::Subcommand;
 use skyloc_core::crs::Crs;
 use skyloc_core::pointcloud::PointCloud;
 use skyloc_core::raster::{GeoTransform, Raster};
+use skyloc_core::rng::SplitMix64;
 use skyloc_io::pointcloud::{self, WriteOptions};
 use skyloc_io::raster::geotiff;
 use std::path::PathBuf;
@@ -129,32 +130,6 @@ fn terrain_height(x: f64, y: f64) -> f64 {
     8.0 * (x / 97.0).sin() * (y / 131.0).cos() + 3.0 * ((x + 2.0 * y) / 41.0).sin() + 120.0
 }
 
-/// SplitMix64: a tiny, well-known seeded generator (deterministic on every
-/// platform).
-#[derive(Debug, Clone)]
-pub struct SplitMix64(u64);
-
-impl SplitMix64 {
-    /// A generator from a seed.
-    pub fn new(seed: u64) -> Self {
-        Self(seed)
-    }
-
-    /// The next 64 random bits.
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in [0, 1).
-    pub fn next_f64(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-    }
-}
-
 /// ASPRS classes used by the generator.
 const CLASS_GROUND: u8 = 2;
 const CLASS_VEGETATION: u8 = 5;
@@ -176,11 +151,11 @@ pub fn synthetic_terrain_cloud(points: usize, seed: u64) -> PointCloud {
     let n_buildings = ((side / 60.0).powi(2) as usize).clamp(1, 10_000);
     let buildings: Vec<Building> = (0..n_buildings)
         .map(|_| Building {
-            cx: rng.next_f64() * side,
-            cy: rng.next_f64() * side,
-            half_w: 5.0 + 15.0 * rng.next_f64(),
-            half_l: 5.0 + 15.0 * rng.next_f64(),
-            height: 4.0 + 30.0 * rng.next_f64(),
+            cx: rng.uniform() * side,
+            cy: rng.uniform() * side,
+            half_w: 5.0 + 15.0 * rng.uniform(),
+            half_l: 5.0 + 15.0 * rng.uniform(),
+            height: 4.0 + 30.0 * rng.uniform(),
         })
         .collect();
     let mut positions = Vec::with_capacity(points);
@@ -188,8 +163,8 @@ pub fn synthetic_terrain_cloud(points: usize, seed: u64) -> PointCloud {
     let mut intensity = Vec::with_capacity(points);
     let mut classification = Vec::with_capacity(points);
     for _ in 0..points {
-        let x = rng.next_f64() * side;
-        let y = rng.next_f64() * side;
+        let x = rng.uniform() * side;
+        let y = rng.uniform() * side;
         let ground = terrain(x, y);
         let roof = buildings
             .iter()
@@ -198,13 +173,13 @@ pub fn synthetic_terrain_cloud(points: usize, seed: u64) -> PointCloud {
         let (z, rgb, class) = match roof {
             Some(b) => (ground + b.height, [150u8, 80, 70], CLASS_BUILDING),
             None if tree => (
-                ground + 6.0 + 4.0 * rng.next_f64(),
+                ground + 6.0 + 4.0 * rng.uniform(),
                 [40, 110, 40],
                 CLASS_VEGETATION,
             ),
             None => (ground, [120, 140, 90], CLASS_GROUND),
         };
-        let shade = 0.8 + 0.2 * rng.next_f64();
+        let shade = 0.8 + 0.2 * rng.uniform();
         positions.push([x, y, z]);
         colors.push(rgb.map(|c| PointCloud::color8_to_16((f64::from(c) * shade) as u8)));
         intensity.push((shade * 1000.0) as f32);

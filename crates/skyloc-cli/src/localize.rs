@@ -25,7 +25,7 @@ use skyloc_pose::localize::{
 };
 use skyloc_pose::regress::PoseRegressor;
 
-use crate::localize_resume::{Checkpoint, Done};
+use skyloc_pose::resume::{Checkpoint, Done};
 use skyloc_pose::views::ViewIndex;
 
 use crate::BadInput;
@@ -422,14 +422,20 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
         .iter()
         .map(|(_, image, depth, _, _)| frame_key(image, depth.as_deref()))
         .collect();
-    let (mut checkpoint, _) = Checkpoint::open(&args.out, &key, &names)?;
+    let (mut checkpoint, resumed) = Checkpoint::open(&args.out, &key, &names)?;
+    if resumed.replaced_other {
+        eprintln!(
+            "{}: a checkpoint of other settings, inputs or models: starting over",
+            skyloc_pose::resume::path_of(&args.out).display()
+        );
+    }
     let resumed = (0..n)
         .filter(|&i| reusable(&checkpoint, &frame_keys, i).is_some())
         .count();
     if resumed > 0 {
         eprintln!(
             "resuming: {resumed} of {n} frames already localised ({})",
-            crate::localize_resume::path_of(&args.out).display()
+            skyloc_pose::resume::path_of(&args.out).display()
         );
     }
     let mut lines = String::new();
@@ -462,7 +468,7 @@ pub fn run(args: LocalizeArgs) -> anyhow::Result<()> {
         estimates.push(exact_pose(&e["pose"]).map_err(|err| {
             BadInput(format!(
                 "{}: frame {name}: {err} (delete the checkpoint to start over)",
-                crate::localize_resume::path_of(&args.out).display()
+                skyloc_pose::resume::path_of(&args.out).display()
             ))
         })?);
         if let Some(l) = &done.line {

@@ -10,7 +10,6 @@ mod eval;
 mod generate;
 mod localize;
 mod localize_plots;
-mod localize_resume;
 mod locate;
 mod register;
 mod report;

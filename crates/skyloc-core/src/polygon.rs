@@ -374,17 +374,16 @@ mod tests {
     use proptest::test_runner::{Config as ProptestConfig, RngSeed};
 
     /// SplitMix64: a tiny seeded generator for the Monte Carlo tests.
-    struct Rng(u64);
+    struct Rng(crate::rng::SplitMix64);
     impl Rng {
+        fn new(seed: u64) -> Self {
+            Self(crate::rng::SplitMix64::new(seed))
+        }
         fn next_u64(&mut self) -> u64 {
-            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^ (z >> 31)
+            self.0.next_u64()
         }
         fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
-            lo + (hi - lo) * ((self.next_u64() >> 11) as f64 / (1u64 << 53) as f64)
+            lo + (hi - lo) * self.0.uniform()
         }
     }
 
@@ -565,7 +564,7 @@ mod tests {
 
     #[test]
     fn random_convex_against_independent_methods() {
-        let mut rng = Rng(0x0123_4567_89ab_cdef);
+        let mut rng = Rng::new(0x0123_4567_89ab_cdef);
         let mut nonempty = 0;
         for case in 0..400 {
             let na = 3 + (rng.next_u64() % 10) as usize;
@@ -595,7 +594,7 @@ mod tests {
 
     #[test]
     fn random_convex_against_grid_estimate() {
-        let mut rng = Rng(42);
+        let mut rng = Rng::new(42);
         let mut checked = 0;
         while checked < 8 {
             let a = random_convex(&mut rng, 7).normalized();
@@ -714,7 +713,7 @@ mod tests {
 
         #[test]
         fn iou_properties(seed in any::<u64>(), na in 3usize..12, nb in 3usize..12, scale in 1e-2f64..1e4, shift in -1e4f64..1e4) {
-            let mut rng = Rng(seed);
+            let mut rng = Rng::new(seed);
             let f = |p: [f64; 2]| [p[0] * scale + shift, p[1] * scale - shift];
             let a = random_convex(&mut rng, na).map(f);
             let b = random_convex(&mut rng, nb).map(f);

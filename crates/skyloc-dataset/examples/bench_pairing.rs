@@ -30,7 +30,7 @@ fn uniform(rng: &mut SplitMix64, lo: f64, hi: f64) -> f64 {
 }
 
 fn frames(n: usize, seed: u64) -> Vec<Frame> {
-    let mut rng = SplitMix64(seed);
+    let mut rng = SplitMix64::new(seed);
     let side = GTA_SATE_LENGTH_PX as f64;
     (0..n)
         .map(|_| {

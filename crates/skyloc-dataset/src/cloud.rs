@@ -21,6 +21,7 @@ use rayon::prelude::*;
 use skyloc_core::camera::Intrinsics;
 use skyloc_core::pointcloud::PointCloud;
 use skyloc_core::pose::Pose;
+use skyloc_core::rng::SplitMix64;
 use std::collections::HashSet;
 
 /// Reference crop range for photogrammetric clouds (cloud units, metres).
@@ -279,7 +280,7 @@ fn farthest_point(pts: &[[f64; 3]], n: usize, rng: &mut SplitMix64) -> Vec<usize
     let zs: Vec<f64> = pts.iter().map(|p| p[2]).collect();
     let mut min_d = vec![f64::INFINITY; m];
     let mut out = Vec::with_capacity(n);
-    let mut cur = rng.below(m as u64) as usize;
+    let mut cur = rng.below(m);
     for _ in 0..n {
         out.push(cur);
         let (cx, cy, cz) = (xs[cur], ys[cur], zs[cur]);
@@ -425,37 +426,6 @@ pub fn normalize_unit_sphere(cloud: &mut PointCloud) -> ([f64; 3], f64) {
         }
     }
     (c, scale)
-}
-
-/// SplitMix64: the tiny seeded generator used for every random choice here.
-#[derive(Debug, Clone)]
-struct SplitMix64(u64);
-
-impl SplitMix64 {
-    fn new(seed: u64) -> Self {
-        Self(seed)
-    }
-
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in `0..bound` (`bound >= 1`), by multiply-shift.
-    fn below(&mut self, bound: u64) -> u64 {
-        ((u128::from(self.next_u64()) * u128::from(bound)) >> 64) as u64
-    }
-
-    /// Fisher-Yates shuffle.
-    fn shuffle<T>(&mut self, v: &mut [T]) {
-        for i in (1..v.len()).rev() {
-            let j = self.below(i as u64 + 1) as usize;
-            v.swap(i, j);
-        }
-    }
 }
 
 #[cfg(test)]

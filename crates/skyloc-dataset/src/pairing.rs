@@ -355,17 +355,16 @@ pub fn pair_frame(
 mod tests {
     use super::*;
 
-    struct Rng(u64);
+    struct Rng(skyloc_core::rng::SplitMix64);
     impl Rng {
+        fn new(seed: u64) -> Self {
+            Self(skyloc_core::rng::SplitMix64::new(seed))
+        }
         fn next_u64(&mut self) -> u64 {
-            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^ (z >> 31)
+            self.0.next_u64()
         }
         fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
-            lo + (hi - lo) * ((self.next_u64() >> 11) as f64 / (1u64 << 53) as f64)
+            lo + (hi - lo) * self.0.uniform()
         }
     }
 
@@ -522,7 +521,7 @@ mod tests {
     #[test]
     fn clipping_matches_lattice_estimate() {
         let idx = small_index();
-        let mut rng = Rng(7);
+        let mut rng = Rng::new(7);
         let params = PairParams {
             positive_iou: 0.0,
             semi_iou: 0.0,
@@ -557,7 +556,7 @@ mod tests {
     #[test]
     fn spatial_index_equals_brute_force() {
         let idx = TileIndex::gta_layout(24576, &[4, 5, 6], true).unwrap();
-        let mut rng = Rng(11);
+        let mut rng = Rng::new(11);
         let params = PairParams {
             positive_iou: 0.0,
             semi_iou: 0.0,

@@ -26,34 +26,13 @@ pub const SAME_AREA_NUM: usize = 4;
 /// See [`SAME_AREA_NUM`].
 pub const SAME_AREA_DEN: usize = 5;
 
-/// SplitMix64 (Steele, Lea, Flood 2014): a tiny seeded generator.
-#[derive(Debug, Clone)]
-pub struct SplitMix64(pub u64);
-
-impl SplitMix64 {
-    /// The next 64 random bits.
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// A value in `0..n` (`n > 0`) by the multiply-shift map.
-    pub fn below(&mut self, n: u64) -> u64 {
-        ((u128::from(self.next_u64()) * u128::from(n)) >> 64) as u64
-    }
-}
+/// The generator of the shuffle (skyloc-core's, the one implementation).
+pub use skyloc_core::rng::SplitMix64;
 
 /// `0..n` shuffled by Fisher–Yates with SplitMix64 seeded with `seed`.
 pub fn shuffled_indices(n: usize, seed: u64) -> Vec<usize> {
     let mut v: Vec<usize> = (0..n).collect();
-    let mut rng = SplitMix64(seed);
-    for i in (1..n).rev() {
-        let j = rng.below(i as u64 + 1) as usize;
-        v.swap(i, j);
-    }
+    SplitMix64::new(seed).shuffle(&mut v);
     v
 }
 
@@ -266,7 +245,7 @@ mod tests {
     #[test]
     fn splitmix_reference_values() {
         // SplitMix64 seeded with 0: published first outputs.
-        let mut r = SplitMix64(0);
+        let mut r = SplitMix64::new(0);
         assert_eq!(r.next_u64(), 0xE220_A839_7B1D_CDAF);
         assert_eq!(r.next_u64(), 0x6E78_9E6A_A1B9_65F4);
     }

@@ -422,7 +422,7 @@ mod tests {
     fn lcg_points(n: usize, seed: u64) -> Vec<[f64; 3]> {
         let mut rng = crate::rng::SplitMix64::new(seed);
         (0..n)
-            .map(|_| [rng.next_f64(), rng.next_f64(), rng.next_f64() * 0.1])
+            .map(|_| [rng.uniform(), rng.uniform(), rng.uniform() * 0.1])
             .collect()
     }
 

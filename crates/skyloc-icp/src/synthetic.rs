@@ -118,8 +118,8 @@ pub fn scene(n: usize, noise: f64, seed: u64) -> Vec<[f64; 3]> {
     let mut rng = SplitMix64::new(seed);
     (0..n)
         .map(|_| {
-            let pick = rng.next_f64() * total;
-            let (a, b) = (rng.next_f64(), rng.next_f64());
+            let pick = rng.uniform() * total;
+            let (a, b) = (rng.uniform(), rng.uniform());
             let p = match cum
                 .iter()
                 .position(|&c| pick < c)

@@ -134,9 +134,9 @@ fn robust_kernels_with_outliers() {
     let mut rng = rng::SplitMix64::new(9);
     for _ in 0..N / 5 {
         src_w.push([
-            rng.next_f64() * 10.0,
-            rng.next_f64() * 8.0,
-            rng.next_f64() * 3.0,
+            rng.uniform() * 10.0,
+            rng.uniform() * 8.0,
+            rng.uniform() * 3.0,
         ]);
     }
     let src = pair(&src_w, &truth);

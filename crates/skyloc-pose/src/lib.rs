@@ -11,6 +11,7 @@
 //!   is inference only (no candle, no simulator).
 //! - [`regress`]: running a deployed model.
 //! - [`localize`]: the per-frame pipeline with its failure reasons.
+//! - [`resume`]: the checkpoint a long localisation run resumes from.
 //! - [`eval`]: RMSE / max / std tables and 6-DoF threshold accuracy.
 //! - [`views`]: the rendered-view database and its position estimate.
 //! - [`builtin`]: the shipped model.
@@ -34,6 +35,7 @@ pub mod localize;
 
 pub mod model;
 pub mod regress;
+pub mod resume;
 #[cfg(feature = "train")]
 pub mod train;
 pub mod views;

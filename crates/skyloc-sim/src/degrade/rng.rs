@@ -5,31 +5,26 @@
 //! = the mix of the state. Streams for rows/frames are derived with
 //! [`stream_seed`], so results do not depend on thread scheduling.
 
+use skyloc_core::rng::{SplitMix64 as Core, mix64 as mix};
+
 /// Golden-ratio increment of SplitMix64.
-const GOLDEN: u64 = 0x9E37_79B9_7F4A_7C15;
-/// 2^-53, the spacing of the uniform doubles produced.
-const INV_2_53: f64 = 1.0 / (1u64 << 53) as f64;
+const GOLDEN: u64 = Core::GAMMA;
 /// Poisson means below this are sampled exactly (inversion by sequential
 /// search); at or above it the normal approximation `round(N(λ, λ))`,
 /// clamped at 0, is used.
 pub(crate) const POISSON_EXACT_BELOW: f64 = 20.0;
-
-/// The SplitMix64 output mix.
-fn mix(mut z: u64) -> u64 {
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
 
 /// The seed of stream `index` of purpose `tag` under the user seed `seed`.
 pub(crate) fn stream_seed(seed: u64, tag: u64, index: u64) -> u64 {
     mix(mix(seed ^ mix(tag.wrapping_add(GOLDEN))).wrapping_add(index.wrapping_mul(GOLDEN)))
 }
 
-/// SplitMix64 generator.
+/// skyloc-core's SplitMix64 (the one implementation) with the samplers of
+/// the degradations and trajectories: unbiased `below`, polar normals
+/// (the second of each pair kept), Poisson draws.
 #[derive(Debug, Clone)]
 pub(crate) struct SplitMix64 {
-    state: u64,
+    core: Core,
     spare_normal: Option<f64>,
 }
 
@@ -37,7 +32,7 @@ impl SplitMix64 {
     /// A generator from a seed.
     pub(crate) fn new(seed: u64) -> Self {
         Self {
-            state: seed,
+            core: Core::new(seed),
             spare_normal: None,
         }
     }
@@ -49,13 +44,12 @@ impl SplitMix64 {
 
     /// Next 64 random bits.
     pub(crate) fn next_u64(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(GOLDEN);
-        mix(self.state)
+        self.core.next_u64()
     }
 
     /// Uniform in `[0, 1)` with 53 random bits.
     pub(crate) fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * INV_2_53
+        self.core.uniform()
     }
 
     /// Uniform integer in `[0, n)` (`n > 0`), by Lemire's multiply-shift
@@ -113,5 +107,31 @@ impl SplitMix64 {
         } else {
             (lambda + lambda.sqrt() * self.normal()).round().max(0.0)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Values computed independently (a Python transcription of the
+    /// samplers before the generator was folded into skyloc-core).
+    #[test]
+    fn streams_are_unchanged() {
+        assert_eq!(stream_seed(11, 22, 33), 0x14F8_4DE7_8EC2_DD81);
+        let mut g = SplitMix64::stream(11, 22, 33);
+        let below: Vec<u64> = (0..6).map(|_| g.below(7)).collect();
+        assert_eq!(below, [3, 6, 6, 1, 3, 1]);
+        let normals: Vec<u64> = (0..3).map(|_| g.normal().to_bits()).collect();
+        assert_eq!(
+            normals,
+            [
+                0x4000_67D0_7DBE_FDED,
+                0x3FB7_C74B_E658_4073,
+                0x3FD8_D24D_D8BA_01B3
+            ]
+        );
+        assert_eq!(g.poisson(3.5), 2.0);
+        assert_eq!(g.poisson(50.0), 48.0);
     }
 }

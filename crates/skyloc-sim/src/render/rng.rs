@@ -3,42 +3,31 @@
 //! Every random draw is keyed by `(seed, index)` (a pixel or ray index), so
 //! results do not depend on how work is split across threads.
 
-/// SplitMix64 increment (the golden-ratio constant).
-const GOLDEN: u64 = 0x9E37_79B9_7F4A_7C15;
+use skyloc_core::rng::SplitMix64 as Core;
 
-/// 2^-53: maps the top 53 bits of a `u64` to `[0, 1)`.
-const UNIT_53: f64 = 1.0 / (1u64 << 53) as f64;
-
-/// A SplitMix64 generator.
+/// skyloc-core's SplitMix64 (the one implementation), keyed per draw, with
+/// the renderer's Box-Muller normal (from `1 - u`, never `ln 0`).
 #[derive(Debug, Clone)]
-pub(crate) struct SplitMix64 {
-    state: u64,
-}
+pub(crate) struct SplitMix64(Core);
 
 impl SplitMix64 {
     /// A generator for draw number `index` of stream `seed`.
     pub(crate) fn keyed(seed: u64, index: u64) -> Self {
-        let mut g = Self {
-            state: seed ^ index.wrapping_mul(GOLDEN).rotate_left(17),
-        };
+        let mut g = Core::new(seed ^ index.wrapping_mul(Core::GAMMA).rotate_left(17));
         // Decorrelate neighbouring keys.
         g.next_u64();
-        g.state ^= index;
-        g
+        Self(Core::new(g.state() ^ index))
     }
 
     /// The next 64 random bits.
+    #[cfg(test)]
     pub(crate) fn next_u64(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(GOLDEN);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        self.0.next_u64()
     }
 
     /// Uniform in `[0, 1)`.
     pub(crate) fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * UNIT_53
+        self.0.uniform()
     }
 
     /// Standard normal (Box-Muller).
@@ -52,6 +41,17 @@ impl SplitMix64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Values computed independently (a Python transcription of the
+    /// generator before it was folded into skyloc-core).
+    #[test]
+    fn the_keyed_stream_is_unchanged() {
+        let mut g = SplitMix64::keyed(5, 9);
+        assert_eq!(g.uniform().to_bits(), 0x3FD7_81C0_3906_29A2);
+        assert_eq!(g.uniform().to_bits(), 0x3FD0_8E46_63FA_FD0C);
+        assert_eq!(g.normal().to_bits(), 0x3FE3_D709_BF18_4D70);
+        assert_eq!(g.normal().to_bits(), 0x3FB7_F174_8B6E_8D84);
+    }
 
     #[test]
     fn normal_has_unit_variance_and_is_keyed() {

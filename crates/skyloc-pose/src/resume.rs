@@ -1,4 +1,5 @@
-//! Resuming `skyloc localize`: every finished frame is appended to a
+//! Resuming a localisation run (`skyloc localize`): every finished frame is
+//! appended to a
 //! checkpoint beside the output, `<out>.partial.jsonl`, and a run with the
 //! same key (the settings, models, map index and frame list) skips the
 //! frames it holds. The final pose file and report are written atomically
@@ -16,8 +17,9 @@
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
-use anyhow::Context as _;
 use serde_json::{Value, json};
+
+use crate::{Error, Result};
 
 /// Format version of the checkpoint.
 const CHECKPOINT_VERSION: u64 = 1;
@@ -26,7 +28,7 @@ const HEADER_FIELD: &str = "skyloc_localize_checkpoint";
 
 /// One finished frame.
 #[derive(Debug, Clone)]
-pub(crate) struct Done {
+pub struct Done {
     /// Digest of the frame's inputs (image and depth bytes): a resumed run
     /// reuses the frame only when they are unchanged.
     pub frame_key: String,
@@ -37,15 +39,27 @@ pub(crate) struct Done {
 }
 
 /// An open checkpoint.
-pub(crate) struct Checkpoint {
+#[derive(Debug)]
+pub struct Checkpoint {
     path: PathBuf,
     file: std::fs::File,
     /// Finished frames by index.
     pub done: Vec<Option<Done>>,
 }
 
+/// What [`Checkpoint::open`] found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Resumed {
+    /// Frames the checkpoint already holds (each is reused only when its
+    /// `frame_key` still matches).
+    pub frames: usize,
+    /// A checkpoint of other settings, inputs or models was there and is
+    /// replaced (the run starts over).
+    pub replaced_other: bool,
+}
+
 /// The checkpoint path of the output `out`.
-pub(crate) fn path_of(out: &Path) -> PathBuf {
+pub fn path_of(out: &Path) -> PathBuf {
     let mut name = out.file_name().unwrap_or_default().to_os_string();
     name.push(".partial.jsonl");
     out.with_file_name(name)
@@ -87,28 +101,18 @@ fn read(path: &Path, key: &str, names: &[String]) -> Option<Vec<Option<Done>>> {
 impl Checkpoint {
     /// Opens the checkpoint of `out` for `key` and the frames `names`:
     /// resumes a matching one (rewritten without a torn tail), else starts
-    /// a new one. Returns it and how many frames it already holds (each is
-    /// reused only when its `frame_key` still matches).
-    pub(crate) fn open(out: &Path, key: &str, names: &[String]) -> anyhow::Result<(Self, usize)> {
+    /// a new one.
+    pub fn open(out: &Path, key: &str, names: &[String]) -> Result<(Self, Resumed)> {
         let path = path_of(out);
-        let done = match read(&path, key, names) {
-            Some(d) => d,
-            None => {
-                if path.exists() {
-                    eprintln!(
-                        "{}: a checkpoint of other settings, inputs or models: starting over",
-                        path.display()
-                    );
-                }
-                vec![None; names.len()]
-            }
+        let (done, replaced_other) = match read(&path, key, names) {
+            Some(d) => (d, false),
+            None => (vec![None; names.len()], path.exists()),
         };
-        let mut text =
-            serde_json::to_string(&json!({HEADER_FIELD: CHECKPOINT_VERSION, "key": key}))?;
+        let mut text = json!({HEADER_FIELD: CHECKPOINT_VERSION, "key": key}).to_string();
         text.push('\n');
         for (i, d) in done.iter().enumerate() {
-            if let Some(d) = d {
-                text.push_str(&serde_json::to_string(&record(i, &names[i], d))?);
+            if let (Some(d), Some(name)) = (d, names.get(i)) {
+                text.push_str(&record(i, name, d).to_string());
                 text.push('\n');
             }
         }
@@ -116,19 +120,25 @@ impl Checkpoint {
         let file = std::fs::OpenOptions::new()
             .append(true)
             .open(&path)
-            .with_context(|| format!("opening {}", path.display()))?;
-        let resumed = done.iter().filter(|d| d.is_some()).count();
-        Ok((Self { path, file, done }, resumed))
+            .map_err(|e| Error::io(&path, e))?;
+        let frames = done.iter().filter(|d| d.is_some()).count();
+        Ok((
+            Self { path, file, done },
+            Resumed {
+                frames,
+                replaced_other,
+            },
+        ))
     }
 
     /// Appends a finished frame.
-    pub(crate) fn push(&mut self, index: usize, name: &str, done: Done) -> anyhow::Result<()> {
-        let mut line = serde_json::to_string(&record(index, name, &done))?;
+    pub fn push(&mut self, index: usize, name: &str, done: Done) -> Result<()> {
+        let mut line = record(index, name, &done).to_string();
         line.push('\n');
         self.file
             .write_all(line.as_bytes())
             .and_then(|()| self.file.flush())
-            .with_context(|| format!("writing {}", self.path.display()))?;
+            .map_err(|e| Error::io(&self.path, e))?;
         if let Some(slot) = self.done.get_mut(index) {
             *slot = Some(done);
         }
@@ -136,13 +146,14 @@ impl Checkpoint {
     }
 
     /// Removes the checkpoint (the outputs are written).
-    pub(crate) fn finish(self) -> anyhow::Result<()> {
+    pub fn finish(self) -> Result<()> {
         drop(self.file);
-        std::fs::remove_file(&self.path)
-            .with_context(|| format!("removing {}", self.path.display()))
+        std::fs::remove_file(&self.path).map_err(|e| Error::io(&self.path, e))
     }
 }
 
+/// A checkpoint line. `Value`'s `Display` is `serde_json::to_string`, which
+/// cannot fail on a `Value`.
 fn record(index: usize, name: &str, d: &Done) -> Value {
     json!({"index": index, "name": name, "frame_key": d.frame_key, "line": d.line, "entry": d.entry})
 }
@@ -168,7 +179,8 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let out = dir.path().join("poses.txt");
         let (mut c, resumed) = Checkpoint::open(&out, "k1", &names()).unwrap();
-        assert_eq!(resumed, 0);
+        assert_eq!(resumed.frames, 0);
+        assert!(!resumed.replaced_other);
         c.push(0, "a", done(0)).unwrap();
         c.push(2, "c", done(2)).unwrap();
         drop(c);
@@ -178,7 +190,7 @@ mod tests {
         f.write_all(b"{\"index\": 1, \"na").unwrap();
         drop(f);
         let (c, resumed) = Checkpoint::open(&out, "k1", &names()).unwrap();
-        assert_eq!(resumed, 2);
+        assert_eq!(resumed.frames, 2);
         assert!(c.done[1].is_none());
         assert_eq!(c.done[2].as_ref().unwrap().entry, done(2).entry);
         assert_eq!(c.done[0].as_ref().unwrap().line, done(0).line);
@@ -189,7 +201,8 @@ mod tests {
         assert_eq!(text.lines().count(), 3, "{text}");
         // Another key, or another frame list, starts over.
         let (c, resumed) = Checkpoint::open(&out, "k2", &names()).unwrap();
-        assert_eq!(resumed, 0);
+        assert_eq!(resumed.frames, 0);
+        assert!(resumed.replaced_other);
         drop(c);
         let (c, _) = Checkpoint::open(&out, "k2", &names()).unwrap();
         let mut c = c;
@@ -197,7 +210,7 @@ mod tests {
         drop(c);
         let other: Vec<String> = ["a", "x", "c"].map(String::from).to_vec();
         let (c, resumed) = Checkpoint::open(&out, "k2", &other).unwrap();
-        assert_eq!(resumed, 0);
+        assert_eq!(resumed.frames, 0);
         c.finish().unwrap();
         assert!(!p.exists());
     }
