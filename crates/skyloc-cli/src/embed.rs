@@ -108,9 +108,8 @@ pub fn run(args: EmbedArgs) -> anyhow::Result<()> {
         .into());
     }
     let norm = c
-        .inputs
-        .first()
-        .and_then(|i| i.normalisation.clone())
+        .input_normalisation()
+        .cloned()
         .ok_or_else(|| BadInput(format!("{name}: the contract has no input normalisation")))?;
     let files = images(&args.inputs)?;
     let stack: ImageStack = load_stack(&files, size, &norm)?;

@@ -265,9 +265,8 @@ fn retrieval_section(
     } = crate::embed::retrieval_model(args.features_run.as_deref(), &opts)?;
     let norm = model
         .contract()
-        .inputs
-        .first()
-        .and_then(|i| i.normalisation.clone())
+        .input_normalisation()
+        .cloned()
         .ok_or_else(|| bad("the shipped EffiVGG contract has no input normalisation"))?;
     let data = RetrievalData::load_gallery(&args.map, size, &norm)?;
     eprintln!("retrieval: embedding {} tiles", data.tiles.len());

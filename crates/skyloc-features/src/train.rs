@@ -651,9 +651,11 @@ fn run(
     run_dir: &Path,
     progress: &mut (dyn FnMut(&LogRecord) + Send),
 ) -> Result<TrainFeaturesReport> {
-    let norm = params.net.contract().inputs[0]
-        .normalisation
-        .clone()
+    let norm = params
+        .net
+        .contract()
+        .input_normalisation()
+        .cloned()
         .ok_or_else(|| Error::Param {
             name: "net",
             reason: "the contract has no normalisation".into(),

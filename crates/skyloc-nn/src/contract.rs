@@ -79,3 +79,40 @@ pub struct ModelContract {
     /// Task-specific facts (descriptor size, training config digest, ...).
     pub extra: serde_json::Value,
 }
+
+impl ModelContract {
+    /// How the (first) input is to be normalised, when the contract says:
+    /// the one place callers read it from.
+    pub fn input_normalisation(&self) -> Option<&Normalisation> {
+        self.inputs.first().and_then(|i| i.normalisation.as_ref())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn input_normalisation_is_the_first_inputs() {
+        let spec = |n: Option<Normalisation>| TensorSpec {
+            name: "x".into(),
+            shape: vec![Dim::Fixed(1)],
+            normalisation: n,
+            description: String::new(),
+        };
+        let norm = Normalisation::unit(3);
+        let mut c = ModelContract {
+            version: CONTRACT_VERSION,
+            task: "test".into(),
+            architecture: "none".into(),
+            inputs: vec![spec(Some(norm.clone())), spec(None)],
+            outputs: vec![],
+            extra: serde_json::Value::Null,
+        };
+        assert_eq!(c.input_normalisation(), Some(&norm));
+        c.inputs.swap(0, 1);
+        assert_eq!(c.input_normalisation(), None);
+        c.inputs.clear();
+        assert_eq!(c.input_normalisation(), None);
+    }
+}

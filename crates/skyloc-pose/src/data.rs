@@ -21,9 +21,8 @@ pub const NADIR_NORTH_UP: [f64; 4] = [0.0, 1.0, 0.0, 0.0];
 /// The input normalisation a retrieval model's contract declares.
 pub(crate) fn input_norm(m: &skyloc_nn::infer::Model) -> Result<Normalisation> {
     m.contract()
-        .inputs
-        .first()
-        .and_then(|i| i.normalisation.clone())
+        .input_normalisation()
+        .cloned()
         .ok_or_else(|| Error::param("features", "the model's input has no normalisation"))
 }
 

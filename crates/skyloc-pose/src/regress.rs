@@ -52,9 +52,8 @@ impl PoseRegressor {
         let norm: PoseNormalisation = serde_json::from_value(c.extra["norm"].clone())
             .map_err(|e| bad(format!("contract extra.norm: {e}")))?;
         let input_norm = c
-            .inputs
-            .first()
-            .and_then(|i| i.normalisation.clone())
+            .input_normalisation()
+            .cloned()
             .ok_or_else(|| bad("the input has no normalisation".into()))?;
         Ok(Self {
             model,

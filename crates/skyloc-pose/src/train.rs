@@ -481,9 +481,10 @@ fn run(
     let backbone = skyloc_features::builtin::graph()?;
     let bparams: EffiVggParams = skyloc_features::builtin::params()?;
     let head_graph = build_head(&params.head, &bparams, &norm, params.head_seed)?;
-    let input_norm = head_graph.contract.inputs[0]
-        .normalisation
-        .clone()
+    let input_norm = head_graph
+        .contract
+        .input_normalisation()
+        .cloned()
         .ok_or_else(|| Error::param("head", "the contract has no normalisation"))?;
     let taps_graph = backbone_taps_for(&backbone, &head_graph)?;
     let taps = Model::from_bytes(
