@@ -31,6 +31,63 @@ const TEXT_CHUNK: usize = 1 << 20;
 /// Chunks encoded in parallel before being written out in order.
 const WRITE_BATCH: usize = 16;
 
+/// What a column (a PLY property, a PCD field, an XYZ column) means to
+/// the readers: the one column layout they share. Each format maps its own
+/// names to these; `Packed` is PCD's packed `rgb` float.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Role {
+    X,
+    Y,
+    Z,
+    R,
+    G,
+    B,
+    Nx,
+    Ny,
+    Nz,
+    Intensity,
+    Class,
+    Packed,
+}
+
+/// Number of [`Role`]s (the length of a slot table indexed by role).
+pub(crate) const ROLES: usize = 12;
+/// Every [`Role`], in index order.
+pub(crate) const ALL_ROLES: [Role; ROLES] = [
+    Role::X,
+    Role::Y,
+    Role::Z,
+    Role::R,
+    Role::G,
+    Role::B,
+    Role::Nx,
+    Role::Ny,
+    Role::Nz,
+    Role::Intensity,
+    Role::Class,
+    Role::Packed,
+];
+
+/// Store a value parsed as `f64` (of sample type `kind`) into its role's
+/// slot; packed colours come as their 32-bit value.
+#[inline]
+pub(crate) fn set_role(r: &mut Record, role: Role, kind: Kind, v: f64) {
+    match role {
+        Role::X => r.pos[0] = v,
+        Role::Y => r.pos[1] = v,
+        Role::Z => r.pos[2] = v,
+        Role::R => r.color[0] = color_from_f64(kind, v),
+        Role::G => r.color[1] = color_from_f64(kind, v),
+        Role::B => r.color[2] = color_from_f64(kind, v),
+        Role::Nx => r.normal[0] = v as f32,
+        Role::Ny => r.normal[1] = v as f32,
+        Role::Nz => r.normal[2] = v as f32,
+        Role::Intensity => r.intensity = v as f32,
+        Role::Class => r.class = class_from_f64(v),
+        Role::Packed => r.color = unpack_rgb(v as u32),
+    }
+}
+
 /// A scalar type of a binary field.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Kind {

@@ -34,8 +34,8 @@
 
 use super::PointCloud;
 use super::io::{
-    self, ColorSource, Columns, Field, Has, Kind, Layout, Record, Tokens, class_from_f64,
-    color_from_f64, is_blank, parse_f32, parse_f64, show, unpack_rgb,
+    self, ALL_ROLES, ColorSource, Columns, Field, Has, Kind, Layout, ROLES, Record, Role, Tokens,
+    is_blank, parse_f32, parse_f64, set_role, show,
 };
 use super::ply::Precision;
 use crate::{Location, ParseError};
@@ -288,57 +288,23 @@ fn parse_header(bytes: &[u8]) -> Result<Header, ParseError> {
     }
 }
 
-/// What a field means to us.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Role {
-    X,
-    Y,
-    Z,
-    Packed,
-    R,
-    G,
-    B,
-    Nx,
-    Ny,
-    Nz,
-    Intensity,
-    Class,
-}
-
-const ROLES: usize = 12;
-const ALL_ROLES: [Role; ROLES] = [
-    Role::X,
-    Role::Y,
-    Role::Z,
-    Role::Packed,
-    Role::R,
-    Role::G,
-    Role::B,
-    Role::Nx,
-    Role::Ny,
-    Role::Nz,
-    Role::Intensity,
-    Role::Class,
-];
-
-impl Role {
-    fn of(name: &str) -> Option<Self> {
-        Some(match name.to_ascii_lowercase().as_str() {
-            "x" => Self::X,
-            "y" => Self::Y,
-            "z" => Self::Z,
-            "rgb" | "rgba" => Self::Packed,
-            "r" | "red" => Self::R,
-            "g" | "green" => Self::G,
-            "b" | "blue" => Self::B,
-            "normal_x" | "nx" => Self::Nx,
-            "normal_y" | "ny" => Self::Ny,
-            "normal_z" | "nz" => Self::Nz,
-            "intensity" => Self::Intensity,
-            "classification" => Self::Class,
-            _ => return None,
-        })
-    }
+/// The role a column name gives.
+fn role_of(name: &str) -> Option<Role> {
+    Some(match name.to_ascii_lowercase().as_str() {
+        "x" => Role::X,
+        "y" => Role::Y,
+        "z" => Role::Z,
+        "rgb" | "rgba" => Role::Packed,
+        "r" | "red" => Role::R,
+        "g" | "green" => Role::G,
+        "b" | "blue" => Role::B,
+        "normal_x" | "nx" => Role::Nx,
+        "normal_y" | "ny" => Role::Ny,
+        "normal_z" | "nz" => Role::Nz,
+        "intensity" => Role::Intensity,
+        "classification" => Role::Class,
+        _ => return None,
+    })
 }
 
 /// The field index of each role; incomplete triples dropped, packed colour
@@ -346,7 +312,7 @@ impl Role {
 fn assign_roles(fields: &[PcdField]) -> Result<[Option<usize>; ROLES], ParseError> {
     let mut slots = [None; ROLES];
     for (i, f) in fields.iter().enumerate() {
-        if let Some(role) = Role::of(&f.name) {
+        if let Some(role) = role_of(&f.name) {
             if role == Role::Packed && f.size != 4 {
                 continue;
             }
@@ -708,26 +674,6 @@ fn read_ascii(
         ));
     }
     Ok(cols.into_cloud(None))
-}
-
-/// Store a parsed ASCII value into its role's slot (packed colours come as
-/// their 32-bit value).
-#[inline]
-fn set_role(r: &mut Record, role: Role, kind: Kind, v: f64) {
-    match role {
-        Role::X => r.pos[0] = v,
-        Role::Y => r.pos[1] = v,
-        Role::Z => r.pos[2] = v,
-        Role::Packed => r.color = unpack_rgb(v as u32),
-        Role::R => r.color[0] = color_from_f64(kind, v),
-        Role::G => r.color[1] = color_from_f64(kind, v),
-        Role::B => r.color[2] = color_from_f64(kind, v),
-        Role::Nx => r.normal[0] = v as f32,
-        Role::Ny => r.normal[1] = v as f32,
-        Role::Nz => r.normal[2] = v as f32,
-        Role::Intensity => r.intensity = v as f32,
-        Role::Class => r.class = class_from_f64(v),
-    }
 }
 
 /// The packed 32-bit colour of an ASCII `rgb` token.

@@ -26,8 +26,8 @@
 
 use super::PointCloud;
 use super::io::{
-    self, ColorSource, Columns, Field, Has, Kind, Layout, Record, Tokens, class_from_f64,
-    color_from_f64, is_blank, show,
+    self, ALL_ROLES, ColorSource, Columns, Field, Has, Kind, Layout, ROLES, Record, Role, Tokens,
+    is_blank, set_role, show,
 };
 use crate::{Location, ParseError};
 use skyloc_core::crs::Crs;
@@ -122,41 +122,22 @@ fn kind_of(name: &str) -> Option<Kind> {
     })
 }
 
-/// What a vertex property means to us.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Role {
-    X,
-    Y,
-    Z,
-    R,
-    G,
-    B,
-    Nx,
-    Ny,
-    Nz,
-    Intensity,
-    Class,
-}
-
-const ROLES: usize = 11;
-
-impl Role {
-    fn of(name: &str) -> Option<Self> {
-        Some(match name.to_ascii_lowercase().as_str() {
-            "x" => Self::X,
-            "y" => Self::Y,
-            "z" => Self::Z,
-            "red" | "r" | "diffuse_red" => Self::R,
-            "green" | "g" | "diffuse_green" => Self::G,
-            "blue" | "b" | "diffuse_blue" => Self::B,
-            "nx" | "normal_x" => Self::Nx,
-            "ny" | "normal_y" => Self::Ny,
-            "nz" | "normal_z" => Self::Nz,
-            "intensity" | "scalar_intensity" => Self::Intensity,
-            "classification" | "scalar_classification" => Self::Class,
-            _ => return None,
-        })
-    }
+/// The role a column name gives.
+fn role_of(name: &str) -> Option<Role> {
+    Some(match name.to_ascii_lowercase().as_str() {
+        "x" => Role::X,
+        "y" => Role::Y,
+        "z" => Role::Z,
+        "red" | "r" | "diffuse_red" => Role::R,
+        "green" | "g" | "diffuse_green" => Role::G,
+        "blue" | "b" | "diffuse_blue" => Role::B,
+        "nx" | "normal_x" => Role::Nx,
+        "ny" | "normal_y" => Role::Ny,
+        "nz" | "normal_z" => Role::Nz,
+        "intensity" | "scalar_intensity" => Role::Intensity,
+        "classification" | "scalar_classification" => Role::Class,
+        _ => return None,
+    })
 }
 
 /// Parse the header. Lines end in `\n` (a `\r` before it is ignored).
@@ -302,7 +283,7 @@ fn parse_epsg(word: &str) -> Option<u32> {
 fn assign_roles(vertex: &Element) -> Result<[Option<usize>; ROLES], ParseError> {
     let mut slots = [None; ROLES];
     for (i, p) in vertex.props.iter().enumerate() {
-        if let Some(role) = Role::of(&p.name) {
+        if let Some(role) = role_of(&p.name) {
             let slot = &mut slots[role as usize];
             if slot.is_none() {
                 if let PropType::List { .. } = p.ty {
@@ -519,41 +500,10 @@ fn read_binary(
     Ok(io::decode(bytes, n, &layout))
 }
 
-/// Store a value decoded as `f64` into its role's slot.
-#[inline]
-fn set_role(r: &mut Record, role: Role, kind: Kind, v: f64) {
-    match role {
-        Role::X => r.pos[0] = v,
-        Role::Y => r.pos[1] = v,
-        Role::Z => r.pos[2] = v,
-        Role::R => r.color[0] = color_from_f64(kind, v),
-        Role::G => r.color[1] = color_from_f64(kind, v),
-        Role::B => r.color[2] = color_from_f64(kind, v),
-        Role::Nx => r.normal[0] = v as f32,
-        Role::Ny => r.normal[1] = v as f32,
-        Role::Nz => r.normal[2] = v as f32,
-        Role::Intensity => r.intensity = v as f32,
-        Role::Class => r.class = class_from_f64(v),
-    }
-}
-
 /// The role of each property (`None` when unused).
 fn roles_by_prop(vertex: &Element, slots: &[Option<usize>; ROLES]) -> Vec<Option<Role>> {
-    const ALL: [Role; ROLES] = [
-        Role::X,
-        Role::Y,
-        Role::Z,
-        Role::R,
-        Role::G,
-        Role::B,
-        Role::Nx,
-        Role::Ny,
-        Role::Nz,
-        Role::Intensity,
-        Role::Class,
-    ];
     let mut roles = vec![None; vertex.props.len()];
-    for role in ALL {
+    for role in ALL_ROLES {
         if let Some(r) = slots[role as usize].and_then(|i| roles.get_mut(i)) {
             *r = Some(role);
         }

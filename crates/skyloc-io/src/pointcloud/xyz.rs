@@ -27,46 +27,28 @@
 
 use super::PointCloud;
 use super::io::{
-    self, Columns, Has, Kind, Record, Tokens, class_from_f64, color_from_f64, is_blank, parse_f64,
-    show,
+    self, Columns, Has, Kind, Record, Role, Tokens, is_blank, parse_f64, set_role, show,
 };
 use super::ply::Precision;
 use crate::{Location, ParseError};
 use std::io::Write;
 
-/// What a column means.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Role {
-    X,
-    Y,
-    Z,
-    R,
-    G,
-    B,
-    Nx,
-    Ny,
-    Nz,
-    Intensity,
-    Class,
-}
-
-impl Role {
-    fn of(name: &str) -> Option<Self> {
-        Some(match name.to_ascii_lowercase().as_str() {
-            "x" => Self::X,
-            "y" => Self::Y,
-            "z" => Self::Z,
-            "r" | "red" => Self::R,
-            "g" | "green" => Self::G,
-            "b" | "blue" => Self::B,
-            "nx" | "normal_x" => Self::Nx,
-            "ny" | "normal_y" => Self::Ny,
-            "nz" | "normal_z" => Self::Nz,
-            "i" | "intensity" | "scalar_intensity" => Self::Intensity,
-            "class" | "classification" | "scalar_classification" => Self::Class,
-            _ => return None,
-        })
-    }
+/// The role a column name gives.
+fn role_of(name: &str) -> Option<Role> {
+    Some(match name.to_ascii_lowercase().as_str() {
+        "x" => Role::X,
+        "y" => Role::Y,
+        "z" => Role::Z,
+        "r" | "red" => Role::R,
+        "g" | "green" => Role::G,
+        "b" | "blue" => Role::B,
+        "nx" | "normal_x" => Role::Nx,
+        "ny" | "normal_y" => Role::Ny,
+        "nz" | "normal_z" => Role::Nz,
+        "i" | "intensity" | "scalar_intensity" => Role::Intensity,
+        "class" | "classification" | "scalar_classification" => Role::Class,
+        _ => return None,
+    })
 }
 
 fn is_comment(line: &[u8]) -> bool {
@@ -92,7 +74,7 @@ fn roles_by_name(names: &[String]) -> Vec<Option<Role>> {
     names
         .iter()
         .map(|n| {
-            let r = Role::of(n).filter(|r| !seen.contains(r));
+            let r = role_of(n).filter(|r| !seen.contains(r));
             if let Some(r) = r {
                 seen.push(r);
             }
@@ -244,19 +226,7 @@ pub fn read_bytes(bytes: &[u8]) -> Result<PointCloud, ParseError> {
                     format!("invalid number `{}` in column {}", show(tok), found + 1),
                 )
             })?;
-            match role {
-                Role::X => r.pos[0] = v,
-                Role::Y => r.pos[1] = v,
-                Role::Z => r.pos[2] = v,
-                Role::R => r.color[0] = color_from_f64(Kind::U8, v),
-                Role::G => r.color[1] = color_from_f64(Kind::U8, v),
-                Role::B => r.color[2] = color_from_f64(Kind::U8, v),
-                Role::Nx => r.normal[0] = v as f32,
-                Role::Ny => r.normal[1] = v as f32,
-                Role::Nz => r.normal[2] = v as f32,
-                Role::Intensity => r.intensity = v as f32,
-                Role::Class => r.class = class_from_f64(v),
-            }
+            set_role(&mut r, *role, Kind::U8, v);
             found += 1;
         }
         if found != ncols {
