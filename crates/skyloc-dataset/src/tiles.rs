@@ -1599,6 +1599,27 @@ mod tests {
     }
 
     #[test]
+    fn a_mosaic_of_two_crss_names_both_in_words() {
+        let raster = |x0: f64, crs: Option<Crs>| {
+            let mut r = Raster::new(4, 4, 3, vec![0u8; 48]).unwrap();
+            r.geo = Some(GeoTransform::north_up(x0, 100.0, 1.0, 1.0));
+            r.crs = crs;
+            r
+        };
+        let e = MapSource::from_rasters(vec![
+            raster(0.0, Some(Crs::from_epsg(32615))),
+            raster(4.0, None),
+        ])
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("raster 1 CRS no CRS differs from raster 0 (EPSG:32615)"),
+            "{e}"
+        );
+        assert!(!e.contains("Some(") && !e.contains("Crs {"), "{e}");
+    }
+
+    #[test]
     fn mosaic_of_quadrants_equals_whole() {
         let Some(whole) = shared_data("rasterio/RGB.byte.tif") else {
             return;
