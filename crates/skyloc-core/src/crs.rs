@@ -152,6 +152,14 @@ mod tests {
     use super::*;
 
     #[test]
+    fn labels_are_words_not_debug_output() {
+        assert_eq!(label(None), "no CRS");
+        assert_eq!(label(Some(&Crs::from_epsg(32615))), "EPSG:32615");
+        assert_eq!(epsg_label(Some(2992)), "EPSG:2992");
+        assert_eq!(epsg_label(None), "no EPSG code");
+    }
+
+    #[test]
     fn utm_zones() {
         assert_eq!(utm_zone_of_epsg(32615), Some((15, true)));
         assert_eq!(utm_zone_of_epsg(32760), Some((60, false)));
